@@ -1,0 +1,206 @@
+"""Typed configuration: dataclass schemas filled from YAML and dotted overrides.
+
+A config is a tree of frozen dataclasses holding values only. :func:`from_dict` builds one from
+plain data (as read from YAML), checking every field's type and rejecting unknown keys;
+:func:`apply_overrides` applies ``a.b.c=value`` strings (values parsed as YAML) before that; and
+:func:`to_dict` turns a config back into plain data for saving beside a run. Errors are
+:class:`ConfigError` and always name the dotted field and the offending value.
+
+Example:
+    >>> from sosrl.envs.box_pushing import BoxPushingConfig
+    >>> cfg = from_dict(BoxPushingConfig, {"substeps": 10}, prefix="env")
+    >>> cfg.substeps
+    10
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
+
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config value is unknown, of the wrong type or out of range.
+
+    The message always starts with the dotted name of the field and shows the value.
+    """
+
+    def __init__(self, field: str, value: Any, reason: str):
+        self.field = field
+        self.value = value
+        super().__init__(f"{field}: {reason} (got {value!r})")
+
+
+def check(condition: bool, field: str, value: Any, reason: str) -> None:
+    """Raise :class:`ConfigError` for ``field`` unless ``condition`` holds."""
+    if not condition:
+        raise ConfigError(field, value, reason)
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def _convert(tp: Any, value: Any, field: str) -> Any:
+    """Check ``value`` against the annotation ``tp`` and return it in canonical form."""
+    origin = get_origin(tp)
+    if tp is Any:
+        return value
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(field, value, f"expected a mapping for {tp.__name__}")
+        return from_dict(tp, value, prefix=field)
+    if origin is Literal:
+        choices = get_args(tp)
+        if value not in choices:
+            raise ConfigError(field, value, f"must be one of {list(choices)}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _convert(arg, value, field)
+            except ConfigError as err:
+                errors.append(str(err))
+        raise ConfigError(field, value, f"does not match {tp}")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(field, value, "expected true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(field, value, "expected an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(field, value, "expected a number")
+        if not math.isfinite(value):
+            raise ConfigError(field, value, "expected a finite number")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(field, value, "expected a string")
+        return value
+    if origin is tuple:
+        args = get_args(tp)
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            raise ConfigError(field, value, "expected a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{field}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(field, value, f"expected a list of {len(args)} values")
+        return tuple(_convert(a, v, f"{field}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    raise TypeError(f"unsupported annotation {tp!r} for {field}")
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any] | None, prefix: str = "") -> T:
+    """Build the dataclass ``cls`` from plain data, strictly.
+
+    Args:
+        cls: a dataclass whose fields are annotated with bool, int, float, str, ``Literal``,
+            fixed or variadic tuples, optionals or nested dataclasses.
+        data: mapping of field names to values; missing fields take their defaults.
+        prefix: dotted path of ``cls`` within the whole config, used in error messages.
+
+    Raises:
+        ConfigError: on an unknown key, a wrong type, or a value the class's ``validate``
+            rejects.
+    """
+    data = {} if data is None else data
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix or "config", data, "expected a mapping")
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for key in data:
+        if key not in fields:
+            raise ConfigError(
+                _join(prefix, str(key)), data[key], f"unknown key; known keys: {sorted(fields)}"
+            )
+    kwargs = {name: _convert(hints[name], data[name], _join(prefix, name)) for name in data}
+    obj = cls(**kwargs)
+    validate = getattr(obj, "validate", None)
+    if validate is not None:
+        validate(prefix)
+    return obj
+
+
+def to_dict(obj: Any) -> Any:
+    """Turn a config (nested dataclasses and tuples) into plain YAML-able data."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (tuple, list)):
+        return [to_dict(v) for v in obj]
+    return obj
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``"a.b=value"`` into ``(["a", "b"], value)``, the value parsed as YAML."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(text, text, "an override must look like key.sub=value")
+    path = key.strip().split(".")
+    if any(not p for p in path):
+        raise ConfigError(key, text, "empty part in dotted key")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as err:
+        raise ConfigError(key, raw, f"value is not valid YAML: {err}") from None
+    return path, value
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a deep copy of ``data`` with each ``key.sub=value`` override applied.
+
+    Unknown keys are not rejected here but by :func:`from_dict`, which sees the full schema.
+    """
+    out = _deep_copy(data)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for i, part in enumerate(path[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            elif not isinstance(child, dict):
+                raise ConfigError(".".join(path[: i + 1]), child, "is a value, not a section")
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping from ``path`` (an empty file gives ``{}``)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(str(path), str(path), f"cannot read config file: {err.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(str(path), str(path), f"not valid YAML: {err}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(str(path), data, "the file must hold a mapping at the top level")
+    return data

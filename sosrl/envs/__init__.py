@@ -1,0 +1,6 @@
+"""Batched multi-agent TorchRL environments of the paper's tasks."""
+
+from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.outcome import Outcome
+
+__all__ = ["BoxPushingConfig", "BoxPushingEnv", "Outcome"]

@@ -1,0 +1,106 @@
+"""Parameters of the box-pushing task (SPEC §2), with the spec's defaults.
+
+Every value marked [ours] in the spec lives here so that a user can change it from YAML or the
+command line (``env.substeps=10``). :meth:`BoxPushingConfig.validate` rejects layouts that cannot
+be run (a box that starts in a wall, a goal outside the world, ...) before anything is computed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sosrl.config import check
+
+
+@dataclass(frozen=True)
+class BoxPushingConfig:
+    """Geometry, kinematics, reward and episode limits of box-pushing (SPEC §2).
+
+    Lengths are world pixels, angles degrees (converted to radians inside the env).
+    """
+
+    world_size: tuple[float, float] = (600.0, 480.0)
+    """World width and height; the four edges are walls."""
+    box_size: tuple[float, float] = (225.0, 90.0)
+    """Box length (along its x-axis) and width."""
+    box_start: tuple[float, float, float] = (130.0, 240.0, 90.0)
+    """Start pose of the box: centre x, centre y, angle in degrees."""
+    obstacles: tuple[tuple[float, float, float], ...] = ((330.0, 240.0, 10.0),)
+    """Disc obstacles as (x, y, radius); may be empty."""
+    goal: tuple[float, float] = (520.0, 240.0)
+    """Goal point: the distance reward measures the box centre's distance to it."""
+    goal_line_x: float = 520.0
+    """Success when the box outline reaches x >= goal_line_x."""
+    sensor_range: float = 150.0
+    """Radius of the 8 sensor sectors around the box centre."""
+    push_distance: float = 5.0
+    """Translation of one push along its direction, px."""
+    push_rotation: float = 5.0
+    """Rotation of one push at a quarter point, degrees."""
+    substeps: int = 5
+    """Interpolated poses per step on which contact and goal are tested (end pose included)."""
+    weights: tuple[float, float, float, float] = (0.6, 0.1, 0.1, 0.2)
+    """w1..w4 of R = w1·R_dis + w2·W_f·R_rot + w3·R_col + w4·R_goal."""
+    w_f: float = 1.0
+    """W_f, the extra weight of the rotation reward."""
+    distance_scale: float = 2.5
+    """R_dis = (D_old - D_new) · distance_scale."""
+    rotation_offset: float = 0.98
+    """R_rot = cos(α2 - α1) - rotation_offset."""
+    collision_reward: float = -900.0
+    """R_col on a collision."""
+    goal_reward: float = 900.0
+    """R_goal on success."""
+    max_steps: int = 500
+    """Episode length at which the episode is truncated (not terminated)."""
+    distance_input: bool = False
+    """Append the distance to the goal (divided by the world diagonal) as a 10th input."""
+
+    @property
+    def half_extents(self) -> tuple[float, float]:
+        return (self.box_size[0] / 2.0, self.box_size[1] / 2.0)
+
+    @property
+    def observation_size(self) -> int:
+        return 10 if self.distance_input else 9
+
+    def validate(self, prefix: str = "") -> None:
+        """Raise :class:`~sosrl.config.ConfigError` naming the first invalid field."""
+        p = f"{prefix}." if prefix else ""
+        width, height = self.world_size
+        check(width > 0 and height > 0, f"{p}world_size", self.world_size, "must be positive")
+        check(min(self.box_size) > 0, f"{p}box_size", self.box_size, "must be positive")
+        for i, (x, y, r) in enumerate(self.obstacles):
+            field = f"{p}obstacles[{i}]"
+            check(r > 0, field, (x, y, r), "radius must be positive")
+            check(0 <= x <= width and 0 <= y <= height, field, (x, y, r), "must lie in the world")
+        gx, gy = self.goal
+        check(0 < gx < width and 0 < gy < height, f"{p}goal", self.goal, "must lie in the world")
+        check(0 < self.goal_line_x < width, f"{p}goal_line_x", self.goal_line_x,
+              f"must lie inside the world (0, {width})")
+        check(self.sensor_range > 0, f"{p}sensor_range", self.sensor_range, "must be positive")
+        check(self.push_distance >= 0, f"{p}push_distance", self.push_distance,
+              "must be non-negative")
+        check(self.substeps >= 1, f"{p}substeps", self.substeps, "must be an integer >= 1")
+        check(self.max_steps >= 1, f"{p}max_steps", self.max_steps, "must be an integer >= 1")
+        self._validate_start(p)
+
+    def _validate_start(self, p: str) -> None:
+        """The start pose must be free: inside the walls, off the obstacles, short of the goal."""
+        x, y, deg = self.box_start
+        a, b = self.half_extents
+        c, s = abs(math.cos(math.radians(deg))), abs(math.sin(math.radians(deg)))
+        reach_x, reach_y = a * c + b * s, a * s + b * c  # half-size of the bounding box
+        width, height = self.world_size
+        field = f"{p}box_start"
+        check(reach_x < x < width - reach_x and reach_y < y < height - reach_y, field,
+              self.box_start, "the box must start clear of the walls")
+        check(x + reach_x < self.goal_line_x, field, self.box_start,
+              "the box must start short of the goal line")
+        cos, sin = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        for i, (ox, oy, r) in enumerate(self.obstacles):
+            lx = cos * (ox - x) + sin * (oy - y)
+            ly = -sin * (ox - x) + cos * (oy - y)
+            dist = math.hypot(max(abs(lx) - a, 0.0), max(abs(ly) - b, 0.0))
+            check(dist > r, field, self.box_start, f"the box must start clear of obstacles[{i}]")

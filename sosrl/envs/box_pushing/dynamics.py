@@ -1,0 +1,135 @@
+"""Box-pushing kinematics and contact along a step (SPEC §2), as pure batched functions.
+
+:class:`BoxPushingParams` holds the config as tensors on the env's device; the functions take it
+and state tensors and return new tensors, touching nothing else. Shapes: ``E`` worlds, ``N``
+agents, ``S`` substeps, ``K`` obstacles. Substep poses are laid out ``[S, E]`` (worlds last) so
+that every elementwise operation and every reduction over substeps runs on contiguous rows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+
+from sosrl.envs.box_pushing.config import BoxPushingConfig
+from sosrl.envs.geometry import box_reach, point_box_sqdist, sector_matrix, to_world
+
+N_ACTIONS = 6
+"""Six push regions, one action each (SPEC §2 push table)."""
+
+# SPEC §2 push table, box frame: push direction (unit) and rotation sign per action.
+PUSH_DIRECTIONS = ((0.0, -1.0), (0.0, -1.0), (-1.0, 0.0), (0.0, 1.0), (0.0, 1.0), (1.0, 0.0))
+PUSH_ROTATION_SIGNS = (1.0, -1.0, 0.0, 1.0, -1.0, 0.0)
+# Region centres in units of the half-extents (a, b): where an agent stands to push.
+REGION_CENTRES = ((-0.5, 1.0), (0.5, 1.0), (1.0, 0.0), (0.5, -1.0), (-0.5, -1.0), (-1.0, 0.0))
+
+
+@dataclass(frozen=True)
+class BoxPushingParams:
+    """The task's constants as tensors on one device and dtype (built once per env)."""
+
+    half_extents: tuple[float, float]
+    push_table: torch.Tensor
+    """``[6, 3]``: box-frame translation (px) and rotation (rad) of one push of each action."""
+    substep_fractions: torch.Tensor
+    """``[S, 1]``: fractions ``1/S, 2/S, ..., 1`` of the step at which contact is tested."""
+    discs: tuple[tuple[float, float, float], ...]
+    """Obstacles as (x, y, r), as plain numbers for the contact test."""
+    disc_tensor: torch.Tensor
+    """``[K, 3]``: the same obstacles as a tensor, for the sensor."""
+    goal: torch.Tensor
+    """``[2]`` goal point."""
+    goal_line_x: float
+    world_size: tuple[float, float]
+    start_pose: torch.Tensor
+    """``[3]`` start pose (x, y, radians)."""
+    sectors: torch.Tensor
+    """``[8, 3]``: :func:`~sosrl.envs.geometry.sector_matrix` of the eight sensor sectors."""
+
+    @classmethod
+    def from_config(
+        cls, cfg: BoxPushingConfig, device: torch.device | str, dtype: torch.dtype
+    ) -> BoxPushingParams:
+        def t(value) -> torch.Tensor:
+            return torch.as_tensor(value, dtype=dtype, device=device)
+
+        turns = [s * math.radians(cfg.push_rotation) for s in PUSH_ROTATION_SIGNS]
+        table = [(dx * cfg.push_distance, dy * cfg.push_distance, turn)
+                 for (dx, dy), turn in zip(PUSH_DIRECTIONS, turns)]
+        x, y, deg = cfg.box_start
+        fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
+        return cls(
+            half_extents=cfg.half_extents,
+            push_table=t(table),
+            substep_fractions=fractions[:, None],
+            discs=tuple(tuple(d) for d in cfg.obstacles),
+            disc_tensor=t(cfg.obstacles).reshape(-1, 3),
+            goal=t(cfg.goal),
+            goal_line_x=cfg.goal_line_x,
+            world_size=cfg.world_size,
+            start_pose=t((x, y, math.radians(deg))),
+            sectors=sector_matrix(8, t(0.0)),
+        )
+
+
+class Path(NamedTuple):
+    """The poses of one step at its ``S`` substeps, each ``[S, E]``; the last row ends it."""
+
+    x: torch.Tensor
+    y: torch.Tensor
+    theta: torch.Tensor
+
+    def end(self) -> torch.Tensor:
+        """End pose ``[E, 3]``."""
+        return torch.stack((self.x[-1], self.y[-1], self.theta[-1]), dim=-1)
+
+
+def push_counts(actions: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """How many agents push each region: ``[E, N]`` long → ``[E, 6]``."""
+    counts = torch.zeros(*actions.shape[:-1], N_ACTIONS, dtype=dtype, device=actions.device)
+    return counts.scatter_add_(-1, actions, torch.ones_like(actions, dtype=dtype))
+
+
+def step_motion(params: BoxPushingParams, pose: torch.Tensor, actions: torch.Tensor) -> Path:
+    """Poses along one step from ``pose`` ``[E, 3]`` under ``actions`` ``[E, N]``.
+
+    SPEC §2: Δp = push_distance · R(θ_start) · Σ dir_k and Δθ = Σ rot_k, applied linearly over
+    the step; contact does not change the motion (the box's moment of inertia is large).
+    """
+    local = push_counts(actions, pose.dtype) @ params.push_table  # [E, 3] box frame
+    cos, sin = torch.cos(pose[:, 2]), torch.sin(pose[:, 2])
+    dx = cos * local[:, 0] - sin * local[:, 1]
+    dy = sin * local[:, 0] + cos * local[:, 1]
+    f = params.substep_fractions  # [S, 1]
+    return Path(pose[:, 0] + f * dx, pose[:, 1] + f * dy, pose[:, 2] + f * local[:, 2])
+
+
+def contact_along(params: BoxPushingParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Collision and goal tests on the substep poses of ``path`` → ``([E], [E])`` bool.
+
+    Collision: at some substep the outline touches a wall (a corner at or past an edge) or an
+    obstacle (distance from the disc centre to the box <= radius). Goal: at some substep the
+    outline reaches the goal line (max corner x >= goal_line_x). SPEC §2, "Episode end".
+    """
+    cos, sin = torch.cos(path.theta), torch.sin(path.theta)  # [S, E]
+    reach_x, reach_y = box_reach(cos, sin, params.half_extents)
+    x, y = path.x, path.y
+    width, height = params.world_size
+    # Signed clearance to the walls, then to each obstacle (squared): contact where <= 0.
+    clearance = torch.minimum(x - reach_x, width - x - reach_x)
+    clearance = torch.minimum(clearance, torch.minimum(y - reach_y, height - y - reach_y))
+    for ox, oy, r in params.discs:
+        sqdist = point_box_sqdist(ox, oy, x, y, cos, sin, params.half_extents)
+        clearance = torch.minimum(clearance, sqdist - r * r)
+    collided = clearance.amin(dim=0) <= 0.0
+    reached = (x + reach_x).amax(dim=0) >= params.goal_line_x
+    return collided, reached
+
+
+def region_points(pose: torch.Tensor, half_extents: tuple[float, float]) -> torch.Tensor:
+    """World centres ``[..., 6, 2]`` of the six push regions of boxes at ``pose`` ``[..., 3]``."""
+    units = pose.new_tensor(REGION_CENTRES)
+    return to_world(units * pose.new_tensor(half_extents), pose)

@@ -1,0 +1,59 @@
+"""The box's sensor and goal angle (SPEC §2, "Observation"), as pure batched functions.
+
+All agents share one observation, the moving box's: eight sector bits, then the goal angle, then
+(optionally) the distance to the goal. Shapes: ``E`` worlds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams
+from sosrl.envs.geometry import TWO_PI, disc_targets, sector_hits, wall_targets
+
+N_SECTORS = 8
+"""Eight 45° sectors counter-clockwise from the box x-axis (SPEC §2)."""
+
+
+def goal_angle(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
+    """θ_g ``[E]`` in radians, ``[0, 2π)``: the box x-axis relative to the centre→goal direction."""
+    to_goal = torch.atan2(params.goal[1] - pose[..., 1], params.goal[0] - pose[..., 0])
+    return torch.remainder(pose[..., 2] - to_goal, TWO_PI)
+
+
+def goal_distance(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
+    """D ``[E]``: distance from the box centre to the goal point, px."""
+    return torch.linalg.vector_norm(pose[..., :2] - params.goal, dim=-1)
+
+
+def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch.Tensor:
+    """Sector bits ``[8, E]`` (0/1 in the pose's dtype; worlds last): walls or obstacles seen.
+
+    SPEC §2: sector k covers [k·45°, (k+1)·45°) from the box x-axis; a bit is 1 when any point of
+    an obstacle or a wall lies in that sector within ``radius`` of the box centre. Exact: see
+    :func:`~sosrl.envs.geometry.wall_targets` and :func:`~sosrl.envs.geometry.disc_targets`.
+    """
+    x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
+    cos, sin = torch.cos(theta), torch.sin(theta)
+    vx, vy, tau = wall_targets(x, y, cos, sin, params.world_size, N_SECTORS, radius)
+    if params.discs:
+        dvx, dvy, dtau = disc_targets(x, y, cos, sin, params.disc_tensor, N_SECTORS, radius)
+        vx, vy, tau = torch.cat((vx, dvx)), torch.cat((vy, dvy)), torch.cat((tau, dtau))
+    return sector_hits(vx, vy, tau, params.sectors)
+
+
+def observe(
+    params: BoxPushingParams, pose: torch.Tensor, radius: float, distance_input: bool
+) -> torch.Tensor:
+    """The observation ``[E, 9]`` (or ``[E, 10]`` with ``distance_input``) of poses ``[E, 3]``.
+
+    ``s1..s8`` the sector bits, ``s9 = (θ_g − 180°)/180°`` in ``[−1, 1)``; the optional ``s10``
+    is D over the world diagonal.
+    """
+    rows = [sensor(params, pose, radius), (goal_angle(params, pose) / math.pi - 1.0)[None]]
+    if distance_input:
+        diagonal = math.hypot(*params.world_size)
+        rows.append((goal_distance(params, pose) / diagonal)[None])
+    return torch.cat(rows).T.contiguous()

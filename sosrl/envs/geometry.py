@@ -1,0 +1,168 @@
+"""Batched planar geometry shared by the environments: poses, boxes, discs and sensor sectors.
+
+All functions are pure and broadcast over leading dimensions. A pose is ``[..., 3]`` holding
+``(x, y, theta)`` in world pixels and radians, y up, angles counter-clockwise from +x
+(SPEC, "Coordinates"). A box is a rectangle centred on its pose with half-extents ``(a, b)``
+along its own x and y axes.
+
+Sensor sectors (SPEC §2 observation, §3 observation) are circular sectors of radius ``R``
+around the box centre; sector ``k`` of ``S`` covers box-frame angles ``[k·2π/S, (k+1)·2π/S)``.
+The hit tests below are exact: a sector "sees" a shape when the closed sector and the shape share
+at least one point (the half-open boundary only matters on a set of measure zero).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """Wrap angles to ``(-π, π]``."""
+    return math.pi - torch.remainder(math.pi - angle, TWO_PI)
+
+
+def to_box_frame(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+    """World points ``[..., 2]`` into the frame of ``pose`` ``[..., 3]`` (broadcast)."""
+    cos, sin = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
+    dx = points[..., 0] - pose[..., 0]
+    dy = points[..., 1] - pose[..., 1]
+    return torch.stack((cos * dx + sin * dy, -sin * dx + cos * dy), dim=-1)
+
+
+def to_world(local: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+    """Box-frame points ``[M, 2]`` placed at poses ``[..., 3]``: world points ``[..., M, 2]``."""
+    cos = torch.cos(pose[..., 2])[..., None]
+    sin = torch.sin(pose[..., 2])[..., None]
+    x = pose[..., 0, None] + cos * local[:, 0] - sin * local[:, 1]
+    y = pose[..., 1, None] + sin * local[:, 0] + cos * local[:, 1]
+    return torch.stack((x, y), dim=-1)
+
+
+def box_corners(pose: torch.Tensor, half_extents: tuple[float, float]) -> torch.Tensor:
+    """Corners ``[..., 4, 2]`` of the box at ``pose`` ``[..., 3]``, counter-clockwise."""
+    a, b = half_extents
+    return to_world(pose.new_tensor([[a, b], [-a, b], [-a, -b], [a, -b]]), pose)
+
+
+def box_reach(
+    cos: torch.Tensor, sin: torch.Tensor, half_extents: tuple[float, float]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Half-width and half-height of the axis-aligned hull of boxes at angles with ``cos, sin``.
+
+    The outline's corner x-coordinates span ``cx ± (a·|cos θ| + b·|sin θ|)``, and likewise in y.
+    """
+    a, b = half_extents
+    abs_cos, abs_sin = cos.abs(), sin.abs()
+    return a * abs_cos + b * abs_sin, a * abs_sin + b * abs_cos
+
+
+def point_box_sqdist(
+    px: float,
+    py: float,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    half_extents: tuple[float, float],
+) -> torch.Tensor:
+    """Squared distance from the world point ``(px, py)`` to boxes at ``(x, y, θ)`` (any shape).
+
+    ``cos`` and ``sin`` are those of the boxes' angles; the distance is 0 inside a box.
+    """
+    dx, dy = px - x, py - y
+    qx = ((cos * dx + sin * dy).abs() - half_extents[0]).clamp_min(0.0)
+    qy = ((cos * dy - sin * dx).abs() - half_extents[1]).clamp_min(0.0)
+    return qx * qx + qy * qy
+
+
+def sector_matrix(n_sectors: int, like: torch.Tensor) -> torch.Tensor:
+    """``[S, 3]``: rows ``(cos φ_k, sin φ_k, −1)``, the sectors' unit mid-directions (box frame).
+
+    ``φ_k = (k + ½)·2π/S``. Times a target column ``(vx, vy, τ)`` this gives ``v·m_k − τ``, the
+    score that :func:`sector_hits` compares with 0.
+    """
+    phi = (torch.arange(n_sectors, dtype=like.dtype, device=like.device) + 0.5) * (
+        TWO_PI / n_sectors
+    )
+    return torch.stack((torch.cos(phi), torch.sin(phi), -torch.ones_like(phi)), dim=-1)
+
+
+def sector_hits(
+    vx: torch.Tensor, vy: torch.Tensor, threshold: torch.Tensor, matrix: torch.Tensor
+) -> torch.Tensor:
+    """Which sectors see any of ``T`` targets: ``[T, E]`` each → ``[S, E]`` floats in {0, 1}.
+
+    A target is a box-frame vector ``v`` and a threshold ``τ``: it lies in sector ``k`` when
+    ``v·m_k >= τ``, ``m_k`` the sector's unit mid-direction (see :func:`wall_targets` and
+    :func:`disc_targets` for the exact thresholds). ``matrix`` is :func:`sector_matrix`. Worlds
+    stay the last, contiguous dimension, and one matrix product scores all pairs at once.
+    """
+    score = matrix @ torch.stack((vx, vy, threshold), dim=1)  # [S, 3] @ [T, 3, E] → [T, S, E]
+    best = score.amax(dim=0)  # [S, E]
+    return (best.sign() + 1.0).clamp_max(1.0)  # 1 where best >= 0, else 0
+
+
+def wall_targets(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    world_size: tuple[float, float],
+    n_sectors: int,
+    radius: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sector targets ``(vx, vy, τ)``, each ``[4, E]``, for the walls of the world.
+
+    Walls: right (x >= W), left (x <= 0), top (y >= H), bottom (y <= 0); ``v`` is a wall's
+    outward normal in the box frame of the poses ``(x, y, θ)`` ``[E]`` (given as cos, sin).
+    The disc of radius ``R`` around the centre meets a wall at distance ``d`` in the directions
+    within ``β = arccos(d/R)`` of its normal, so the sector of half-width ``h = π/S`` around
+    ``m_k`` sees it iff ``v·m_k >= cos(h + β)`` (never when ``d > R``, always when ``h + β >= π``).
+    """
+    width, height = world_size
+    vx = torch.stack((cos, -cos, sin, -sin))
+    vy = torch.stack((-sin, sin, cos, -cos))
+    g = torch.stack((width - x, x, height - y, y)) / radius  # [4, E]
+    half = math.pi / n_sectors
+    tau = g * math.cos(half) - torch.sqrt((1.0 - g * g).clamp_min(0.0)) * math.sin(half)
+    tau = torch.where(g > 1.0, 2.0, tau)
+    tau = torch.where(g <= -math.cos(half), -2.0, tau)
+    return vx, vy, tau
+
+
+def disc_targets(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    discs: torch.Tensor,
+    n_sectors: int,
+    radius: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sector targets ``(vx, vy, τ)``, each ``[K, E]``, for disc obstacles ``[K, 3]`` (x, y, r).
+
+    ``v`` is the box-frame vector from the centre to the disc's centre (length ρ). The part of a
+    disc within ``R`` of the centre spans the directions within ``γ`` of ``v``: ``sin γ = r/ρ``
+    where the tangent points lie within ``R`` (``ρ² - r² <= R²``), else the angle at which the
+    two circles cross, ``cos γ = (ρ² + R² - r²)/(2ρR)``. A sector sees the disc iff
+    ``v·m_k >= ρ·cos(h + γ)``; always when ``ρ <= r``, never when ``ρ - r > R``.
+    """
+    dx = discs[:, 0, None] - x  # [K, E]
+    dy = discs[:, 1, None] - y
+    r = discs[:, 2, None]  # [K, 1]
+    vx = cos * dx + sin * dy
+    vy = cos * dy - sin * dx
+    rho2 = vx * vx + vy * vy
+    rho = torch.sqrt(rho2)
+    ch, sh = math.cos(math.pi / n_sectors), math.sin(math.pi / n_sectors)
+    tangent = ch * torch.sqrt((rho2 - r * r).clamp_min(0.0)) - sh * r
+    cos_cross = ((rho2 + radius**2 - r * r) / (2.0 * radius * rho.clamp_min(1e-12))).clamp(-1, 1)
+    crossing = rho * (ch * cos_cross - sh * torch.sqrt(1.0 - cos_cross * cos_cross))
+    tau = torch.where(rho2 - r * r <= radius**2, tangent, crossing)
+    tau = torch.where(rho - r > radius, rho + 1.0, tau)
+    tau = torch.where(rho <= r, -rho - 1.0, tau)
+    return vx, vy, tau
