@@ -105,7 +105,10 @@ def _convert(tp: Any, value: Any, field: str) -> Any:
             return tuple(_convert(args[0], v, f"{field}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(field, value, f"expected a list of {len(args)} values")
-        return tuple(_convert(a, v, f"{field}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _convert(a, v, f"{field}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     raise TypeError(f"unsupported annotation {tp!r} for {field}")
 
 
@@ -194,7 +197,9 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     try:
         text = path.read_text()
     except OSError as err:
-        raise ConfigError(str(path), str(path), f"cannot read config file: {err.strerror}") from None
+        raise ConfigError(
+            str(path), str(path), f"cannot read config file: {err.strerror}"
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:

@@ -77,11 +77,16 @@ class BoxPushingConfig:
             check(0 <= x <= width and 0 <= y <= height, field, (x, y, r), "must lie in the world")
         gx, gy = self.goal
         check(0 < gx < width and 0 < gy < height, f"{p}goal", self.goal, "must lie in the world")
-        check(0 < self.goal_line_x < width, f"{p}goal_line_x", self.goal_line_x,
-              f"must lie inside the world (0, {width})")
+        check(
+            0 < self.goal_line_x < width,
+            f"{p}goal_line_x",
+            self.goal_line_x,
+            f"must lie inside the world (0, {width})",
+        )
         check(self.sensor_range > 0, f"{p}sensor_range", self.sensor_range, "must be positive")
-        check(self.push_distance >= 0, f"{p}push_distance", self.push_distance,
-              "must be non-negative")
+        check(
+            self.push_distance >= 0, f"{p}push_distance", self.push_distance, "must be non-negative"
+        )
         check(self.substeps >= 1, f"{p}substeps", self.substeps, "must be an integer >= 1")
         check(self.max_steps >= 1, f"{p}max_steps", self.max_steps, "must be an integer >= 1")
         self._validate_start(p)
@@ -94,10 +99,18 @@ class BoxPushingConfig:
         reach_x, reach_y = a * c + b * s, a * s + b * c  # half-size of the bounding box
         width, height = self.world_size
         field = f"{p}box_start"
-        check(reach_x < x < width - reach_x and reach_y < y < height - reach_y, field,
-              self.box_start, "the box must start clear of the walls")
-        check(x + reach_x < self.goal_line_x, field, self.box_start,
-              "the box must start short of the goal line")
+        check(
+            reach_x < x < width - reach_x and reach_y < y < height - reach_y,
+            field,
+            self.box_start,
+            "the box must start clear of the walls",
+        )
+        check(
+            x + reach_x < self.goal_line_x,
+            field,
+            self.box_start,
+            "the box must start short of the goal line",
+        )
         cos, sin = math.cos(math.radians(deg)), math.sin(math.radians(deg))
         for i, (ox, oy, r) in enumerate(self.obstacles):
             lx = cos * (ox - x) + sin * (oy - y)

@@ -57,8 +57,10 @@ class BoxPushingParams:
             return torch.as_tensor(value, dtype=dtype, device=device)
 
         turns = [s * math.radians(cfg.push_rotation) for s in PUSH_ROTATION_SIGNS]
-        table = [(dx * cfg.push_distance, dy * cfg.push_distance, turn)
-                 for (dx, dy), turn in zip(PUSH_DIRECTIONS, turns)]
+        table = [
+            (dx * cfg.push_distance, dy * cfg.push_distance, turn)
+            for (dx, dy), turn in zip(PUSH_DIRECTIONS, turns, strict=True)
+        ]
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
         return cls(

@@ -112,7 +112,9 @@ class BoxPushingEnv(EnvBase):
             shape=(e,),
         )
         self.reward_spec = Composite(
-            agents=Composite(reward=Unbounded((e, n, 1), device=dev, dtype=self.dtype), shape=(e, n)),
+            agents=Composite(
+                reward=Unbounded((e, n, 1), device=dev, dtype=self.dtype), shape=(e, n)
+            ),
             shape=(e,),
         )
         self.done_spec = Composite(
@@ -141,7 +143,10 @@ class BoxPushingEnv(EnvBase):
     ) -> TensorDictBase:
         e, n = self.num_envs, self.n_agents
         obs = self._obs
-        agents = {"observation": obs[:, None, :].expand(e, n, obs.shape[-1]), "region": self._region}
+        agents = {
+            "observation": obs[:, None, :].expand(e, n, obs.shape[-1]),
+            "region": self._region,
+        }
         if reward is not None:
             agents["reward"] = reward[:, None, None].expand(e, n, 1)
         info = {f"reward_{k}": v for k, v in components.items()}
@@ -183,6 +188,24 @@ class BoxPushingEnv(EnvBase):
             components = {k: torch.where(m, 0.0, v) for k, v in self._components.items()}
         self._components = components
         return self._output(components, outcome, false, false, None)
+
+    def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
+        """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state.
+
+        See :func:`sosrl.envs.box_pushing.render.render_frame`.
+        """
+        from sosrl.envs.box_pushing.render import render_frame
+
+        if not 0 <= world < self.num_envs:
+            raise IndexError(f"world must be in [0, {self.num_envs}), got {world}")
+        return render_frame(
+            self.config,
+            self._pose[world].cpu(),
+            self._region[world].tolist(),
+            self._obs[world, :8].tolist(),
+            scale=scale,
+            caption=caption,
+        )
 
     def _reset_proc_data(self, tensordict, tensordict_reset):
         # _reset returns every world's current data, fresh where "_reset" is set and unchanged

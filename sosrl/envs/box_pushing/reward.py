@@ -45,7 +45,8 @@ def reward_and_end(
     """Reward and termination of the step ``pose_old`` → ``pose_new`` (``[E, 3]`` each).
 
     Args:
-        collided, reached: ``[E]`` bool, from :func:`~sosrl.envs.box_pushing.dynamics.contact_along`.
+        collided, reached: ``[E]`` bool, from
+            :func:`~sosrl.envs.box_pushing.dynamics.contact_along`.
         steps_done: ``[E]`` long, steps taken in the episode including this one.
 
     A step with both a collision and the goal counts as a collision (SPEC §2 tie rule). An

@@ -1,0 +1,23 @@
+# Box-pushing, the paper's setting (SPEC §2). Values marked [ours] in the spec are ours.
+task: box_pushing
+n_agents: 5
+seed: 0
+env:
+  world_size: [600, 480]
+  box_size: [225, 90]
+  box_start: [130, 240, 90]        # x, y, angle in degrees [ours]
+  obstacles: [[330, 240, 10]]      # discs (x, y, r) [ours]
+  goal: [520, 240]                 # [ours]
+  goal_line_x: 520                 # [ours]
+  sensor_range: 150
+  push_distance: 5
+  push_rotation: 5                 # degrees
+  substeps: 5                      # contact tests along a step [ours]
+  weights: [0.6, 0.1, 0.1, 0.2]
+  w_f: 1.0
+  distance_scale: 2.5
+  rotation_offset: 0.98
+  collision_reward: -900
+  goal_reward: 900
+  max_steps: 500
+  distance_input: false

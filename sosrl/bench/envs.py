@@ -1,0 +1,126 @@
+"""Environment throughput: the TorchRL env against the bare arithmetic it wraps.
+
+For each world count the env is stepped the way a collector steps it
+(``step_and_maybe_reset`` with random actions) and, beside it, the same pure functions are called
+on plain tensors with the same partial resets but no TensorDict or spec machinery. The ratio says
+what the ``EnvBase`` shell costs. Figures are env-steps per second summed over worlds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import torch
+
+from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams, contact_along, step_motion
+from sosrl.envs.box_pushing.observation import observe
+from sosrl.envs.box_pushing.reward import reward_and_end
+
+ACTION_POOL = 16
+"""Random action batches drawn before timing and cycled, so that drawing them is not timed."""
+
+
+@dataclass
+class EnvBenchResult:
+    """One row of the env benchmark."""
+
+    name: str
+    kind: str
+    num_envs: int
+    agents: int
+    device: str
+    env_steps_per_s: float
+    bare_steps_per_s: float
+    overhead: float
+    """Bare throughput over env throughput (1.0 = the shell costs nothing)."""
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _rate(step: Callable[[int], None], num_envs: int, min_time: float, device: str) -> float:
+    """Env-steps per second of ``step(i)``, timed for at least ``min_time`` s after a warm-up."""
+
+    def sync() -> None:
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    for i in range(3):
+        step(i)
+    sync()
+    n, start = 0, time.perf_counter()
+    while True:
+        step(n)
+        n += 1
+        if n % 8 == 0:
+            sync()
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                return n * num_envs / elapsed
+
+
+def _bare_box_pushing(
+    cfg: BoxPushingConfig, params: BoxPushingParams, actions: list[torch.Tensor]
+) -> Callable[[int], None]:
+    """The box-pushing step and partial reset on plain tensors."""
+    e = actions[0].shape[0]
+    state = {
+        "pose": params.start_pose.expand(e, 3).clone(),
+        "steps": torch.zeros(e, dtype=torch.long, device=params.goal.device),
+    }
+
+    def step(i: int) -> None:
+        pose = state["pose"]
+        path = step_motion(params, pose, actions[i % ACTION_POOL])
+        collided, reached = contact_along(params, path)
+        end = path.end()
+        steps = state["steps"] + 1
+        result = reward_and_end(cfg, params, pose, end, collided, reached, steps)
+        observe(params, end, cfg.sensor_range, cfg.distance_input)
+        done = result.terminated | result.truncated
+        state["pose"] = torch.where(done[:, None], params.start_pose, end)
+        state["steps"] = torch.where(done, 0, steps)
+
+    return step
+
+
+def bench_box_pushing(
+    num_envs: int,
+    n_agents: int = 5,
+    device: str = "cpu",
+    min_time: float = 1.0,
+    seed: int = 0,
+) -> EnvBenchResult:
+    """Throughput of :class:`~sosrl.envs.BoxPushingEnv` with random actions."""
+    gen = torch.Generator().manual_seed(seed)
+    actions = [
+        torch.randint(6, (num_envs, n_agents), generator=gen).to(device) for _ in range(ACTION_POOL)
+    ]
+    env = BoxPushingEnv(num_envs, n_agents, device=device, seed=seed)
+    td = env.reset()
+    holder = {"td": td}
+
+    def env_step(i: int) -> None:
+        data = holder["td"]
+        data.set(("agents", "action"), actions[i % ACTION_POOL])
+        _, holder["td"] = env.step_and_maybe_reset(data)
+
+    env_rate = _rate(env_step, num_envs, min_time, device)
+    bare = _bare_box_pushing(env.config, env.params, actions)
+    bare_rate = _rate(bare, num_envs, min_time, device)
+    return EnvBenchResult(
+        name="box_pushing",
+        kind="env",
+        num_envs=num_envs,
+        agents=n_agents,
+        device=device,
+        env_steps_per_s=env_rate,
+        bare_steps_per_s=bare_rate,
+        overhead=bare_rate / env_rate,
+    )
+
+
+ENV_BENCHES: dict[str, Callable[..., EnvBenchResult]] = {"box_pushing": bench_box_pushing}

@@ -1,0 +1,39 @@
+"""The ``sosrl`` command line: one sub-command per module of this package."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from sosrl import __version__
+from sosrl.cli import bench, render
+from sosrl.config import ConfigError
+
+COMMANDS = {"render": render, "bench": bench}
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="sosrl",
+        description="Train and evaluate self-organizing multi-agent systems (IQL on TorchRL).",
+    )
+    top.add_argument("--version", action="version", version=f"sosrl {__version__}")
+    sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in COMMANDS.items():
+        module.add_parser(sub, name)
+    return top
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``sosrl`` console script; returns the exit status."""
+    args = parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command].run(args) or 0
+    except (ConfigError, ValueError) as err:
+        print(f"sosrl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

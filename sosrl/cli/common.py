@@ -1,0 +1,47 @@
+"""Argument helpers shared by the sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sosrl.config import ConfigError
+from sosrl.experiment import ExperimentConfig, load_config
+
+DEFAULT_PRESET = "box_pushing"
+
+
+def add_config_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "config",
+        nargs="*",
+        metavar="[PRESET|CONFIG.yaml] [key=value ...]",
+        help=f"a preset name or YAML file (default: {DEFAULT_PRESET}), then dotted overrides "
+        "such as n_agents=4 env.substeps=10",
+    )
+
+
+def config_from_args(items: list[str]) -> ExperimentConfig:
+    """Split ``[SOURCE] [key=value ...]`` and load the config."""
+    source, overrides = DEFAULT_PRESET, list(items)
+    if overrides and "=" not in overrides[0]:
+        source = overrides.pop(0)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(item, item, "expected key=value after the config source")
+    return load_config(source, overrides)
+
+
+def output_path(value: str, field: str, suffix: str) -> Path:
+    """Check an output file path before any work: right suffix, not a folder."""
+    path = Path(value)
+    if path.suffix.lower() != suffix:
+        raise ConfigError(field, value, f"must end in {suffix}")
+    if path.is_dir():
+        raise ConfigError(field, value, "is a folder, not a file")
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(field, value, f"{parent} is not a folder")
+    return path

@@ -1,0 +1,130 @@
+"""Pictures of box-pushing worlds: a frame of one state, and the motion trace of an episode.
+
+A frame shows the walls, the obstacles, the goal line and point, the sensor's eight sectors
+(lit where they see something), the box and the agents standing on the regions they push from.
+A motion trace shows the box's outline along its path, fading from start to end, as in the
+paper's trajectory figure. Both return ``uint8`` arrays ``[H, W, 3]``; see
+:func:`sosrl.envs.drawing.save_png`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from sosrl.envs.box_pushing.config import BoxPushingConfig
+from sosrl.envs.box_pushing.dynamics import PUSH_DIRECTIONS, region_points
+from sosrl.envs.drawing import (
+    AGENT,
+    BOX_EDGE,
+    BOX_FILL,
+    GOAL,
+    OBSTACLE,
+    TRACE,
+    Canvas,
+)
+from sosrl.envs.geometry import box_corners
+
+AGENT_RADIUS = 7.0
+
+
+def _pose_tensor(pose: Sequence[float] | torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(pose, dtype=torch.float64).reshape(-1, 3)
+
+
+def draw_layout(canvas: Canvas, cfg: BoxPushingConfig) -> None:
+    """Walls, obstacles, the goal line and the goal point."""
+    canvas.walls()
+    for x, y, r in cfg.obstacles:
+        canvas.disc(x, y, r, OBSTACLE)
+    canvas.line((cfg.goal_line_x, 0.0), (cfg.goal_line_x, cfg.world_size[1]), GOAL, 2)
+    canvas.disc(*cfg.goal, 4.0, GOAL)
+
+
+def draw_box(
+    canvas: Canvas, cfg: BoxPushingConfig, pose: torch.Tensor, fill=BOX_FILL, edge=BOX_EDGE
+) -> None:
+    corners = box_corners(_pose_tensor(pose), cfg.half_extents)[0].numpy()
+    canvas.polygon(corners, fill, edge, width=2)
+
+
+def draw_agents(
+    canvas: Canvas, cfg: BoxPushingConfig, pose: torch.Tensor, regions: Sequence[int]
+) -> None:
+    """Each agent as a disc just outside the region it pushes; agents sharing a region queue up."""
+    p = _pose_tensor(pose)
+    centres = region_points(p, cfg.half_extents)[0].numpy()  # [6, 2]
+    cos, sin = float(torch.cos(p[0, 2])), float(torch.sin(p[0, 2]))
+    queue = [0] * len(centres)
+    for region in regions:
+        dx, dy = PUSH_DIRECTIONS[int(region)]  # inward, box frame
+        out = np.array([-(cos * dx - sin * dy), -(sin * dx + cos * dy)])
+        k = queue[int(region)]
+        queue[int(region)] += 1
+        x, y = centres[int(region)] + out * AGENT_RADIUS * (1 + 2 * k)
+        canvas.disc(float(x), float(y), AGENT_RADIUS, AGENT)
+
+
+def render_frame(
+    cfg: BoxPushingConfig,
+    pose: Sequence[float] | torch.Tensor,
+    regions: Sequence[int] = (),
+    sensor_bits: Sequence[float] | None = None,
+    scale: float = 1.0,
+    caption: str | None = None,
+) -> np.ndarray:
+    """One world's state as an RGB frame ``[H, W, 3]``.
+
+    Args:
+        pose: box pose (x, y, θ in radians).
+        regions: each agent's region (action index 0..5).
+        sensor_bits: the eight sector bits to light (the first 8 observation entries).
+        caption: text drawn in the top-left corner.
+    """
+    canvas = Canvas(*cfg.world_size, scale=scale)
+    draw_layout(canvas, cfg)
+    p = _pose_tensor(pose)[0]
+    if sensor_bits is not None:
+        bits = [float(b) for b in sensor_bits][:8]
+        canvas.sectors(float(p[0]), float(p[1]), float(p[2]), cfg.sensor_range, bits)
+    draw_box(canvas, cfg, p)
+    draw_agents(canvas, cfg, p, regions)
+    if caption:
+        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
+    return canvas.array()
+
+
+def render_trace(
+    cfg: BoxPushingConfig,
+    poses: Sequence[Sequence[float]] | torch.Tensor,
+    regions: Sequence[int] = (),
+    every: int = 1,
+    scale: float = 1.0,
+    caption: str | None = None,
+) -> np.ndarray:
+    """The motion trace of an episode: box outlines at ``poses`` ``[T, 3]`` along its path.
+
+    Every ``every``-th pose is outlined (the first and last always), shading from light to dark;
+    the centre's path is drawn as a line, the last pose filled with the agents on it.
+    """
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    p = _pose_tensor(poses)
+    if p.shape[0] == 0:
+        raise ValueError("render_trace needs at least one pose")
+    canvas = Canvas(*cfg.world_size, scale=scale)
+    draw_layout(canvas, cfg)
+    keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
+    corners = box_corners(p[keep], cfg.half_extents).numpy()
+    for i, c in enumerate(corners[:-1]):
+        shade = 1.0 - 0.75 * i / max(1, len(corners) - 1)
+        color = tuple(int(255 - (255 - v) * (1.0 - shade * 0.8)) for v in TRACE)
+        canvas.polygon(c, None, color, width=1)
+    canvas.polyline(p[:, :2].numpy(), TRACE, 2)
+    draw_box(canvas, cfg, p[-1])
+    draw_agents(canvas, cfg, p[-1], regions)
+    if caption:
+        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
+    return canvas.array()

@@ -1,0 +1,121 @@
+"""Headless pygame drawing shared by the task renderers.
+
+World coordinates are y-up pixels; :class:`Canvas` flips them for the screen and scales them.
+pygame is imported lazily with ``SDL_VIDEODRIVER=dummy`` (unless the caller set a driver), so
+rendering works on machines without a display. Frames are ``uint8`` arrays ``[H, W, 3]``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Color = tuple[int, int, int] | tuple[int, int, int, int]
+
+WHITE: Color = (255, 255, 255)
+WALL: Color = (60, 60, 60)
+OBSTACLE: Color = (150, 40, 40)
+GOAL: Color = (30, 140, 60)
+BOX_FILL: Color = (214, 180, 130)
+BOX_EDGE: Color = (90, 60, 30)
+AGENT: Color = (40, 90, 200)
+SECTOR_ON: Color = (255, 200, 0, 110)
+SECTOR_OFF: Color = (120, 120, 120, 60)
+TRACE: Color = (90, 60, 30)
+
+
+def pygame_module() -> Any:
+    """Import pygame for off-screen drawing (no window, no greeting)."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame
+
+    if not pygame.font.get_init():
+        pygame.font.init()
+    return pygame
+
+
+class Canvas:
+    """A pygame surface showing a ``width × height`` world at ``scale`` screen px per world px."""
+
+    def __init__(self, width: float, height: float, scale: float = 1.0):
+        if not (scale > 0 and math.isfinite(scale)):
+            raise ValueError(f"scale must be a positive number, got {scale!r}")
+        self.pg = pygame_module()
+        self.width, self.height, self.scale = width, height, scale
+        self.size = (max(1, round(width * scale)), max(1, round(height * scale)))
+        self.surface = self.pg.Surface(self.size)
+        self.surface.fill(WHITE)
+        self.overlay = self.pg.Surface(self.size, self.pg.SRCALPHA)
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        """Screen position of the world point ``(x, y)``."""
+        return (x * self.scale, (self.height - y) * self.scale)
+
+    def points(self, xy: np.ndarray) -> list[tuple[float, float]]:
+        return [self.point(float(x), float(y)) for x, y in xy]
+
+    def walls(self, thickness: float = 4.0) -> None:
+        w = max(1, round(thickness * self.scale))
+        self.pg.draw.rect(self.surface, WALL, self.surface.get_rect(), width=w)
+
+    def disc(self, x: float, y: float, r: float, color: Color = OBSTACLE, width: int = 0) -> None:
+        self.pg.draw.circle(self.surface, color, self.point(x, y), max(1.0, r * self.scale), width)
+
+    def polygon(
+        self, xy: np.ndarray, fill: Color | None, edge: Color | None, width: int = 2
+    ) -> None:
+        pts = self.points(xy)
+        if fill is not None:
+            self.pg.draw.polygon(self.surface, fill, pts)
+        if edge is not None:
+            self.pg.draw.polygon(self.surface, edge, pts, width=max(1, width))
+
+    def line(
+        self, start: Sequence[float], end: Sequence[float], color: Color, width: int = 2
+    ) -> None:
+        self.pg.draw.line(self.surface, color, self.point(*start), self.point(*end), width)
+
+    def polyline(self, xy: np.ndarray, color: Color, width: int = 2) -> None:
+        if len(xy) >= 2:
+            self.pg.draw.lines(self.surface, color, False, self.points(xy), width)
+
+    def sectors(
+        self, x: float, y: float, theta: float, radius: float, lit: Sequence[float]
+    ) -> None:
+        """The sensor's sectors around ``(x, y)`` from heading ``theta``, lit ones highlighted."""
+        n = len(lit)
+        for k, on in enumerate(lit):
+            arc = np.linspace(theta + k * 2 * math.pi / n, theta + (k + 1) * 2 * math.pi / n, 8)
+            xy = np.concatenate(
+                [[[x, y]], np.stack([x + radius * np.cos(arc), y + radius * np.sin(arc)], 1)]
+            )
+            color = SECTOR_ON if on > 0 else SECTOR_OFF
+            self.pg.draw.polygon(self.overlay, color, self.points(xy), width=0 if on > 0 else 1)
+
+    def text(self, text: str, x: float, y: float, size: int = 16, color: Color = WALL) -> None:
+        font = self.pg.font.Font(None, max(8, round(size * max(self.scale, 0.5))))
+        self.surface.blit(font.render(text, True, color), self.point(x, y))
+
+    def array(self) -> np.ndarray:
+        """The picture as ``uint8`` ``[H, W, 3]``."""
+        frame = self.surface.copy()
+        frame.blit(self.overlay, (0, 0))
+        return np.ascontiguousarray(self.pg.surfarray.array3d(frame).transpose(1, 0, 2))
+
+
+def save_png(frame: np.ndarray, path: str | Path) -> Path:
+    """Write an ``[H, W, 3]`` ``uint8`` frame as PNG, creating parent folders."""
+    pg = pygame_module()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 [H, W, 3] frame, got {frame.dtype} {frame.shape}")
+    surface = pg.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2)))
+    pg.image.save(surface, str(path))
+    return path

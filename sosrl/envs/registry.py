@@ -1,0 +1,47 @@
+"""The tasks sosrl knows, by name: their config schema and how to build their env."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torchrl.envs import EnvBase
+
+from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task: its env-config dataclass and a factory ``(num_envs, n_agents, config, **kw)``."""
+
+    name: str
+    config_cls: type
+    make: Callable[..., EnvBase]
+
+
+TASKS: dict[str, Task] = {
+    "box_pushing": Task("box_pushing", BoxPushingConfig, BoxPushingEnv),
+}
+
+
+def get_task(name: str) -> Task:
+    """The task called ``name``; a clear error listing the known ones otherwise."""
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}") from None
+
+
+def make_env(
+    task: str,
+    num_envs: int,
+    n_agents: int,
+    config: Any = None,
+    *,
+    device: torch.device | str = "cpu",
+    seed: int | None = None,
+) -> EnvBase:
+    """Build ``num_envs`` worlds of ``task`` with ``n_agents`` agents each."""
+    return get_task(task).make(num_envs, n_agents, config, device=device, seed=seed)
