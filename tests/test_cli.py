@@ -1,0 +1,61 @@
+import json
+
+import pytest
+
+from sosrl.cli import main
+
+
+def test_render_writes_a_png(tmp_path, capsys):
+    out = tmp_path / "box.png"
+    assert main(["render", "box_pushing", "n_agents=4", "--out", str(out)]) == 0
+    assert out.read_bytes().startswith(b"\x89PNG")
+    assert "success" in capsys.readouterr().out
+
+
+def test_render_frame_and_random_policy(tmp_path):
+    assert main(["render", "--frame", "--out", str(tmp_path / "f.png")]) == 0
+    assert main(["render", "--policy", "random", "--out", str(tmp_path / "r.png")]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 0 and (tmp_path / "r.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["env.substeps=0"], "env.substeps"),
+        (["env.nope=1"], "env.nope: unknown key"),
+        (["missing_preset"], "presets"),
+        (["n_agents=1"], "n_agents"),
+        (["--scale", "0"], "--scale"),
+    ],
+)
+def test_render_errors_before_writing(tmp_path, capsys, argv, message):
+    out = tmp_path / "x.png"
+    assert main(["render", *argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_render_keeps_existing_files_on_bad_input(tmp_path):
+    out = tmp_path / "x.png"
+    out.write_bytes(b"precious")
+    assert main(["render", "env.substeps=0", "--out", str(out)]) == 2
+    assert out.read_bytes() == b"precious"
+    assert main(["render", "--out", str(tmp_path / "x.jpg")]) == 2
+
+
+def test_bench_writes_json(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--envs", "1,4", "--agents", "2", "--json", str(path)]) == 0
+    data = json.loads(path.read_text())
+    rows = data["results"]
+    assert [r["num_envs"] for r in rows] == [1, 4]
+    for r in rows:
+        assert r["name"] == "box_pushing" and r["agents"] == 2 and r["device"] == "cpu"
+        assert r["env_steps_per_s"] > 0 and r["bare_steps_per_s"] > 0
+    assert "env-steps/s" in capsys.readouterr().out
+
+
+def test_bench_rejects_bad_arguments(tmp_path):
+    assert main(["bench", "--envs", "0"]) == 2
+    assert main(["bench", "--envs", "a,b"]) == 2
+    assert main(["bench", "--json", str(tmp_path)]) == 2

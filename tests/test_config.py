@@ -1,0 +1,89 @@
+import pytest
+
+from sosrl.config import ConfigError, apply_overrides, from_dict, parse_override, to_dict
+from sosrl.envs.box_pushing import BoxPushingConfig
+from sosrl.experiment import build, load_config, presets, resolved
+
+
+def test_defaults_are_the_spec_values():
+    cfg = BoxPushingConfig()
+    assert cfg.world_size == (600.0, 480.0)
+    assert cfg.box_size == (225.0, 90.0)
+    assert cfg.weights == (0.6, 0.1, 0.1, 0.2)
+    assert cfg.max_steps == 500 and cfg.substeps == 5 and cfg.w_f == 1.0
+    assert cfg.observation_size == 9
+
+
+def test_paper_preset_matches_the_defaults():
+    cfg = load_config("box_pushing")
+    assert cfg.task == "box_pushing" and cfg.n_agents == 5
+    assert cfg.env == BoxPushingConfig()
+    assert "box_pushing" in presets()
+
+
+def test_unknown_key_is_rejected_with_its_dotted_name():
+    with pytest.raises(ConfigError, match=r"env\.substep: unknown key"):
+        load_config("box_pushing", ["env.substep=3"])
+    with pytest.raises(ConfigError, match=r"^colour: unknown key"):
+        build({"colour": "red"})
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("env.substeps=0", "env.substeps"),
+        ("env.substeps=2.5", "env.substeps"),
+        ("env.max_steps=-1", "env.max_steps"),
+        ("env.w_f=abc", "env.w_f"),
+        ("env.weights=[1, 2]", "env.weights"),
+        ("env.goal=[700, 240]", "env.goal"),
+        ("env.box_start=[330, 240, 0]", "env.box_start"),
+        ("env.obstacles=[[10, 10, -1]]", "env.obstacles[0]"),
+        ("env.distance_input=maybe", "env.distance_input"),
+        ("n_agents=0", "n_agents"),
+        ("task=sorting", "task"),
+    ],
+)
+def test_bad_values_name_the_field_and_value(override, field):
+    with pytest.raises(ConfigError) as err:
+        load_config("box_pushing", [override])
+    assert str(err.value).startswith(f"{field}:")
+    assert "got" in str(err.value)
+
+
+def test_overrides_are_parsed_as_yaml_and_applied():
+    assert parse_override("env.w_f=10") == (["env", "w_f"], 10)
+    assert parse_override("env.obstacles=[]") == (["env", "obstacles"], [])
+    cfg = load_config("box_pushing", ["n_agents=3", "env.w_f=0.1", "env.obstacles=[]"])
+    assert cfg.n_agents == 3 and cfg.env.w_f == 0.1 and cfg.env.obstacles == ()
+    with pytest.raises(ConfigError, match="key.sub=value"):
+        apply_overrides({}, ["novalue"])
+
+
+def test_resolved_config_round_trips():
+    cfg = load_config("box_pushing", ["env.substeps=7", "env.distance_input=true"])
+    again = build(resolved(cfg))
+    assert again == cfg
+    assert to_dict(cfg.env)["substeps"] == 7
+
+
+def test_yaml_file_source(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("task: box_pushing\nn_agents: 2\nenv:\n  max_steps: 50\n")
+    cfg = load_config(str(path))
+    assert cfg.n_agents == 2 and cfg.env.max_steps == 50
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(str(tmp_path / "missing.yaml"))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- a list\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_config(str(bad))
+
+
+def test_from_dict_rejects_non_mappings_and_accepts_ints_for_floats():
+    cfg = from_dict(BoxPushingConfig, {"w_f": 2, "goal": [500, 200]})
+    assert isinstance(cfg.w_f, float) and cfg.goal == (500.0, 200.0)
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        from_dict(BoxPushingConfig, [1, 2], prefix="env")
+    with pytest.raises(ConfigError, match="true or false"):
+        from_dict(BoxPushingConfig, {"distance_input": 1})

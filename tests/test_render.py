@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+import torch
+
+from sosrl.envs import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.box_pushing.heuristic import HeuristicPolicy
+from sosrl.envs.box_pushing.render import render_frame, render_trace
+from sosrl.envs.drawing import pygame_module, save_png
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def test_frame_shows_the_world():
+    env = BoxPushingEnv(3, 4, seed=0)
+    env.reset()
+    frame = env.render(world=2)
+    assert frame.shape == (480, 600, 3) and frame.dtype == np.uint8
+    colours = {tuple(c) for c in frame.reshape(-1, 3)[::7]}
+    assert len(colours) > 5  # background, walls, box, agents, obstacle, sectors
+    # The obstacle disc is drawn at its world position (y flipped for the screen).
+    assert tuple(frame[480 - 240, 330]) == (150, 40, 40)
+    big = env.render(scale=2.0)
+    assert big.shape == (960, 1200, 3)
+    with pytest.raises(IndexError):
+        env.render(world=3)
+
+
+def test_lit_sectors_change_the_picture():
+    cfg = BoxPushingConfig()
+    pose = (130.0, 240.0, 1.5707963)
+    dark = render_frame(cfg, pose, [0, 1], [0] * 8)
+    lit = render_frame(cfg, pose, [0, 1], [1] * 8)
+    assert (dark != lit).any()
+
+
+def test_png_written_and_readable(tmp_path):
+    env = BoxPushingEnv(1, 2, seed=0)
+    td = env.rollout(500, HeuristicPolicy(env.config, 2))[0]
+    poses = torch.cat((td[:1]["info", "box_pose"], td["next", "info", "box_pose"]))
+    trace = render_trace(env.config, poses, td["next", "agents", "region"][-1].tolist(), every=3)
+    path = save_png(trace, tmp_path / "sub" / "trace.png")
+    data = path.read_bytes()
+    assert data.startswith(PNG_SIGNATURE) and len(data) > 1000
+    img = pygame_module().image.load(str(path))
+    assert img.get_size() == (600, 480)
+
+
+def test_trace_rejects_bad_input():
+    with pytest.raises(ValueError, match="at least one pose"):
+        render_trace(BoxPushingConfig(), torch.zeros(0, 3))
+    with pytest.raises(ValueError, match="every"):
+        render_trace(BoxPushingConfig(), torch.zeros(1, 3), every=0)
+    with pytest.raises(ValueError, match="uint8"):
+        save_png(np.zeros((4, 4), dtype=np.uint8), "x.png")
