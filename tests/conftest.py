@@ -6,8 +6,8 @@ import torch
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
-from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv  # noqa: E402
-from sosrl.envs.box_pushing.dynamics import BoxPushingParams  # noqa: E402
+from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams
 
 
 @pytest.fixture(autouse=True)

@@ -55,8 +55,12 @@ def test_masked_reset_touches_only_masked_worlds():
         assert after["info", "step_count"][w] == 0
         assert torch.equal(after["agents", "observation"][w], env._start_obs.expand(2, -1))
     for w in (1, 3):
-        for key in [("info", "box_pose"), ("info", "step_count"), ("agents", "observation"),
-                    ("agents", "region")]:
+        for key in [
+            ("info", "box_pose"),
+            ("info", "step_count"),
+            ("agents", "observation"),
+            ("agents", "region"),
+        ]:
             assert torch.equal(after[key][w], before[key][w]), key
     assert not after["done"].any()
     # The env's own state follows: stepping moves reset worlds from the start again.
@@ -104,8 +108,9 @@ def test_float32_and_float64_follow_the_same_path():
         out[dtype] = env.rollout(500, HeuristicPolicy(env.config, 4))
     a, b = out[torch.float32], out[torch.float64]
     assert a.shape == b.shape
-    assert torch.allclose(a["next", "info", "box_pose"].double(), b["next", "info", "box_pose"],
-                          atol=1e-3)
+    assert torch.allclose(
+        a["next", "info", "box_pose"].double(), b["next", "info", "box_pose"], atol=1e-3
+    )
     assert torch.equal(a["next", "info", "outcome"], b["next", "info", "outcome"])
 
 
@@ -179,5 +184,6 @@ def test_cuda_matches_cpu():
     a = cpu.rollout(100, HeuristicPolicy(cpu.config, 4), break_when_any_done=False)
     b = gpu.rollout(100, HeuristicPolicy(gpu.config, 4), break_when_any_done=False)
     assert b.device.type == "cuda"
-    assert torch.allclose(a["next", "info", "box_pose"], b["next", "info", "box_pose"].cpu(),
-                          atol=1e-3)
+    assert torch.allclose(
+        a["next", "info", "box_pose"], b["next", "info", "box_pose"].cpu(), atol=1e-3
+    )

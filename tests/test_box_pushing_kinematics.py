@@ -77,8 +77,9 @@ def test_substeps_interpolate_linearly_and_end_at_the_end_pose():
 
 def test_collision_is_detected_between_poses_of_a_step():
     # A 180 px step upwards passes an obstacle that neither the start nor the end pose touches.
-    cfg = BoxPushingConfig(push_distance=30.0, obstacles=((200.0, 210.0, 5.0),),
-                           box_start=(200.0, 120.0, 0.0))
+    cfg = BoxPushingConfig(
+        push_distance=30.0, obstacles=((200.0, 210.0, 5.0),), box_start=(200.0, 120.0, 0.0)
+    )
     start, up = pose(200, 120, 0), torch.tensor([[3, 4, 3, 4, 3, 4]])
     for substeps, expected in ((1, False), (5, True)):
         p = params64(dataclasses.replace(cfg, substeps=substeps))

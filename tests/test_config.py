@@ -56,7 +56,7 @@ def test_overrides_are_parsed_as_yaml_and_applied():
     assert parse_override("env.obstacles=[]") == (["env", "obstacles"], [])
     cfg = load_config("box_pushing", ["n_agents=3", "env.w_f=0.1", "env.obstacles=[]"])
     assert cfg.n_agents == 3 and cfg.env.w_f == 0.1 and cfg.env.obstacles == ()
-    with pytest.raises(ConfigError, match="key.sub=value"):
+    with pytest.raises(ConfigError, match=r"key\.sub=value"):
         apply_overrides({}, ["novalue"])
 
 
