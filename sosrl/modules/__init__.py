@@ -1,0 +1,19 @@
+"""Per-(run, agent) dueling Q-networks as TensorDict modules, usable by any TorchRL code."""
+
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.policy import (
+    exploration,
+    exploring_policy,
+    greedy_actions,
+    q_actor,
+    q_net_for_env,
+)
+
+__all__ = [
+    "BatchedDuelingQNet",
+    "exploration",
+    "exploring_policy",
+    "greedy_actions",
+    "q_actor",
+    "q_net_for_env",
+]

@@ -1,0 +1,147 @@
+"""Many independent dueling Q-networks as one module (SPEC §1): one per (run, agent).
+
+:class:`BatchedDuelingQNet` stacks the weights of ``R × N`` small MLPs and evaluates them all with
+batched matrix products (``baddbmm``), which on a CPU is several times faster than ``torch.vmap``
+over TorchRL's ``MultiAgentMLP`` for hundreds of tiny networks. Nothing is shared between
+networks: each has its own weights, initialised from its run's seed, and gradients of one
+network's outputs reach only its own weights.
+
+Each network is ``F → hidden… → (V: 1, A: n_actions)`` with ReLU activations and the dueling
+head ``Q = V + A − mean(A)`` (Wang et al. 2016).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+class BatchedDuelingQNet(nn.Module):
+    """``R × N`` independent dueling Q-networks: ``[..., R, N, F]`` → ``[..., R, N, A]``.
+
+    Args:
+        n_runs: R, independent training runs (seeds).
+        n_agents: N, agents per run, each with its own network.
+        in_features: F, observation width (read it from the env's observation spec).
+        hidden: widths of the hidden layers, e.g. ``(16,)`` for box-pushing or ``(64, 128)``
+            for self-assembly (SPEC §1).
+        n_actions: A, number of discrete actions.
+        seeds: one seed per run; run ``r``'s N networks are drawn from a generator seeded with
+            ``seeds[r]`` alone, so a run's initial weights do not depend on R or on the other
+            runs. Defaults to ``range(R)``.
+
+    Parameters are stored as ``weights[l]`` ``[R·N, in_l, out_l]`` and ``biases[l]``
+    ``[R·N, 1, out_l]``, network ``k = r·N + n``; the last layer holds V in column 0 and A after
+    it. Layers are initialised like ``torch.nn.Linear`` (uniform in ``±1/sqrt(in_l)``).
+
+    Example:
+        >>> net = BatchedDuelingQNet(n_runs=4, n_agents=3, in_features=9, hidden=(16,))
+        >>> net(torch.zeros(4, 3, 9)).shape
+        torch.Size([4, 3, 6])
+        >>> net(torch.zeros(32, 4, 3, 9)).shape  # a mini-batch per network
+        torch.Size([32, 4, 3, 6])
+    """
+
+    def __init__(
+        self,
+        n_runs: int,
+        n_agents: int,
+        in_features: int,
+        hidden: Sequence[int] = (16,),
+        n_actions: int = 6,
+        *,
+        seeds: Sequence[int] | None = None,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
+    ):
+        super().__init__()
+        for name, value in (
+            ("n_runs", n_runs),
+            ("n_agents", n_agents),
+            ("in_features", in_features),
+            ("n_actions", n_actions),
+        ):
+            if value < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        if any(h < 1 for h in hidden):
+            raise ValueError(f"hidden sizes must be >= 1, got {tuple(hidden)}")
+        seeds = list(range(n_runs)) if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != n_runs:
+            raise ValueError(f"need one seed per run: {n_runs} runs, {len(seeds)} seeds")
+        self.n_runs, self.n_agents = n_runs, n_agents
+        self.in_features, self.n_actions = in_features, n_actions
+        self.hidden = tuple(int(h) for h in hidden)
+        sizes = [in_features, *self.hidden, 1 + n_actions]
+        dtype = dtype or torch.get_default_dtype()
+        weights, biases = [], []
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            weights.append(torch.empty(n_runs * n_agents, fan_in, fan_out, dtype=dtype))
+            biases.append(torch.empty(n_runs * n_agents, 1, fan_out, dtype=dtype))
+        with torch.no_grad():
+            for r, seed in enumerate(seeds):
+                gen = torch.Generator().manual_seed(seed)
+                rows = slice(r * n_agents, (r + 1) * n_agents)
+                for w, b in zip(weights, biases, strict=True):
+                    bound = 1.0 / math.sqrt(w.shape[1])
+                    w[rows].uniform_(-bound, bound, generator=gen)
+                    b[rows].uniform_(-bound, bound, generator=gen)
+        self.weights = nn.ParameterList(nn.Parameter(w.to(device)) for w in weights)
+        self.biases = nn.ParameterList(nn.Parameter(b.to(device)) for b in biases)
+
+    @property
+    def n_networks(self) -> int:
+        return self.n_runs * self.n_agents
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """Q-values ``[..., R, N, A]`` of observations ``[..., R, N, F]``."""
+        r, n, f = self.n_runs, self.n_agents, self.in_features
+        if observation.shape[-3:] != (r, n, f):
+            raise ValueError(
+                f"expected observations [..., {r}, {n}, {f}] (runs, agents, features), "
+                f"got {tuple(observation.shape)}"
+            )
+        lead = observation.shape[:-3]
+        x = observation.reshape(-1, r * n, f).transpose(0, 1)  # [R·N, B, F]
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        value, advantage = x[..., :1], x[..., 1:]
+        q = value + advantage - advantage.mean(dim=-1, keepdim=True)  # [R·N, B, A]
+        return q.transpose(0, 1).reshape(*lead, r, n, self.n_actions)
+
+    def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
+        """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.
+
+        Args:
+            networks: ``[W, M]`` long, flat indices ``r·N + n`` into this module's networks.
+                The result maps ``[..., W, M, F]`` → ``[..., W, M, A]``: W worlds of M agents,
+                each agent running the trained network assigned to it (a network may be
+                assigned many times). Used to deploy trained teams at other team sizes.
+        """
+        if networks.ndim != 2:
+            raise ValueError(
+                f"networks must be [worlds, agents], got shape {tuple(networks.shape)}"
+            )
+        flat = networks.reshape(-1).to(self.weights[0].device)
+        if flat.numel() and (flat.min() < 0 or flat.max() >= self.n_networks):
+            raise ValueError(f"network indices must lie in [0, {self.n_networks})")
+        worlds, agents = networks.shape
+        out = BatchedDuelingQNet.__new__(BatchedDuelingQNet)
+        nn.Module.__init__(out)
+        out.n_runs, out.n_agents = worlds, agents
+        out.in_features, out.n_actions, out.hidden = self.in_features, self.n_actions, self.hidden
+        with torch.no_grad():
+            out.weights = nn.ParameterList(nn.Parameter(w[flat].clone()) for w in self.weights)
+            out.biases = nn.ParameterList(nn.Parameter(b[flat].clone()) for b in self.biases)
+        return out
+
+    def extra_repr(self) -> str:
+        return (
+            f"runs={self.n_runs}, agents={self.n_agents}, in={self.in_features}, "
+            f"hidden={self.hidden}, actions={self.n_actions}"
+        )

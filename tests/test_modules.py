@@ -1,0 +1,146 @@
+"""The batched dueling Q-networks: known answers, independence, seeding, deployment."""
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from sosrl.envs import BoxPushingEnv
+from sosrl.modules import (
+    BatchedDuelingQNet,
+    exploration,
+    exploring_policy,
+    greedy_actions,
+    q_actor,
+    q_net_for_env,
+)
+
+
+def reference(net: BatchedDuelingQNet, k: int, x: torch.Tensor) -> torch.Tensor:
+    """Network k evaluated as an ordinary MLP with F.linear."""
+    h = x
+    last = len(net.weights) - 1
+    for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+        h = F.linear(h, w[k].T, b[k, 0])
+        if i < last:
+            h = torch.relu(h)
+    v, a = h[..., :1], h[..., 1:]
+    return v + a - a.mean(-1, keepdim=True)
+
+
+@pytest.mark.parametrize("hidden", [(16,), (64, 128)])
+def test_matches_a_plain_mlp_per_network(hidden):
+    net = BatchedDuelingQNet(3, 2, 9, hidden, 6, dtype=torch.float64)
+    x = torch.randn(5, 3, 2, 9, dtype=torch.float64)
+    q = net(x)
+    assert q.shape == (5, 3, 2, 6)
+    for r in range(3):
+        for n in range(2):
+            assert torch.allclose(q[:, r, n], reference(net, r * 2 + n, x[:, r, n]))
+
+
+def test_dueling_head_centres_the_advantage():
+    net = BatchedDuelingQNet(2, 2, 4, (8,), 6, dtype=torch.float64)
+    x = torch.randn(7, 2, 2, 4, dtype=torch.float64)
+    q = net(x)
+    h = x
+    for w, b in zip(net.weights[:-1], net.biases[:-1], strict=True):
+        h = torch.relu(
+            torch.einsum("brnf,rnfo->brno", h, w.view(2, 2, *w.shape[1:])) + b.view(2, 2, -1)
+        )
+    w, b = net.weights[-1], net.biases[-1]
+    out = torch.einsum("brnf,rnfo->brno", h, w.view(2, 2, *w.shape[1:])) + b.view(2, 2, -1)
+    assert torch.allclose(q.mean(-1), out[..., 0])  # mean over actions of Q is V
+
+
+def test_gradients_stay_in_their_own_network():
+    net = BatchedDuelingQNet(4, 3, 9, (16,))
+    x = torch.randn(32, 4, 3, 9)
+    net(x)[:, 2, 1].sum().backward()  # only run 2, agent 1
+    k = 2 * 3 + 1
+    for p in [*net.weights, *net.biases]:
+        grad = p.grad.clone()
+        assert grad[k].abs().sum() > 0
+        grad[k] = 0
+        assert torch.all(grad == 0)
+
+
+def test_one_runs_inputs_do_not_move_another_runs_gradients():
+    def grads(x):
+        net = BatchedDuelingQNet(3, 2, 9, (16,), seeds=[1, 2, 3])
+        (net(x) ** 2).sum().backward()
+        return [p.grad for p in [*net.weights, *net.biases]]
+
+    x = torch.randn(32, 3, 2, 9)
+    y = x.clone()
+    y[:, 1] += torch.randn_like(y[:, 1])  # change run 1's data only
+    for gx, gy in zip(grads(x), grads(y), strict=True):
+        assert torch.equal(gx[:2], gy[:2]) and torch.equal(gx[4:], gy[4:])  # runs 0 and 2
+        assert not torch.equal(gx[2:4], gy[2:4])
+
+
+def test_a_runs_initial_weights_depend_only_on_its_seed():
+    big = BatchedDuelingQNet(3, 2, 9, (16,), seeds=[10, 11, 12])
+    alone = BatchedDuelingQNet(1, 2, 9, (16,), seeds=[11])
+    for wb, wa in zip(big.weights, alone.weights, strict=True):
+        assert torch.equal(wb[2:4], wa)
+        assert not torch.equal(wb[0:2], wb[2:4])  # different seeds differ
+    again = BatchedDuelingQNet(3, 2, 9, (16,), seeds=[10, 11, 12])
+    assert all(torch.equal(a, b) for a, b in zip(big.parameters(), again.parameters(), strict=True))
+    # Agents of one run get different networks too.
+    assert not torch.equal(big.weights[0][0], big.weights[0][1])
+
+
+def test_select_deploys_any_assignment():
+    net = BatchedDuelingQNet(2, 3, 9, (16,), dtype=torch.float64)
+    assign = torch.tensor([[0, 0, 5, 3], [1, 2, 4, 4]])  # 2 worlds of 4 agents
+    team = net.select(assign)
+    assert (team.n_runs, team.n_agents) == (2, 4)
+    x = torch.randn(6, 2, 4, 9, dtype=torch.float64)
+    q = team(x)
+    for w in range(2):
+        for m in range(4):
+            assert torch.allclose(q[:, w, m], reference(net, int(assign[w, m]), x[:, w, m]))
+    # A copy: training the deployment does not touch the trained networks.
+    team.weights[0].data.zero_()
+    assert net.weights[0].abs().sum() > 0
+    with pytest.raises(ValueError, match="indices"):
+        net.select(torch.tensor([[6]]))
+
+
+def test_rejects_bad_shapes_and_sizes():
+    net = BatchedDuelingQNet(2, 3, 9)
+    with pytest.raises(ValueError, match="runs, agents, features"):
+        net(torch.zeros(3, 2, 9))
+    with pytest.raises(ValueError, match="n_agents"):
+        BatchedDuelingQNet(2, 0, 9)
+    with pytest.raises(ValueError, match="one seed per run"):
+        BatchedDuelingQNet(2, 3, 9, seeds=[1])
+
+
+def test_stock_torchrl_policy_from_env_specs():
+    env = BoxPushingEnv(4, 3, seed=0)
+    net = q_net_for_env(env, (16,))
+    assert (net.n_runs, net.n_agents, net.in_features, net.n_actions) == (4, 3, 9, 6)
+    actor = q_actor(net, env.full_action_spec)
+    td = actor(env.reset())
+    q = td["agents", "action_value"]
+    assert torch.equal(td["agents", "action"], q.argmax(-1))
+    assert torch.equal(td["agents", "action"], greedy_actions(net, td["agents", "observation"]))
+    chosen = td["agents", "chosen_action_value"]
+    assert torch.allclose(chosen[..., 0], q.max(-1).values)
+
+
+def test_exploration_anneals_and_explores():
+    env = BoxPushingEnv(200, 5, seed=0)
+    net = q_net_for_env(env, (16,))
+    actor = q_actor(net, env.full_action_spec)
+    explore = exploration(env.full_action_spec, 1.0, 0.0, 10)
+    policy = exploring_policy(actor, explore)
+    td = env.reset()
+    torch.manual_seed(0)
+    random = policy(td.clone())["agents", "action"]
+    greedy = actor(td.clone())["agents", "action"]
+    assert (random != greedy).float().mean() > 0.5  # eps = 1: mostly not the greedy action
+    explore.step(10)
+    assert explore.eps.item() == pytest.approx(0.0)
+    assert torch.equal(policy(td.clone())["agents", "action"], greedy)
