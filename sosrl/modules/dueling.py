@@ -12,6 +12,7 @@ head ``Q = V + A − mean(A)`` (Wang et al. 2016).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -77,7 +78,7 @@ class BatchedDuelingQNet(nn.Module):
         sizes = [in_features, *self.hidden, 1 + n_actions]
         dtype = dtype or torch.get_default_dtype()
         weights, biases = [], []
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+        for fan_in, fan_out in itertools.pairwise(sizes):
             weights.append(torch.empty(n_runs * n_agents, fan_in, fan_out, dtype=dtype))
             biases.append(torch.empty(n_runs * n_agents, 1, fan_out, dtype=dtype))
         with torch.no_grad():
