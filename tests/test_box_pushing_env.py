@@ -1,5 +1,7 @@
 """BoxPushingEnv as a TorchRL env: specs, partial reset, seeding, collectors and transforms."""
 
+import math
+
 import pytest
 import torch
 from conftest import make_env
@@ -187,3 +189,45 @@ def test_cuda_matches_cpu():
     assert torch.allclose(
         a["next", "info", "box_pose"], b["next", "info", "box_pose"].cpu(), atol=1e-3
     )
+
+
+def test_outputs_and_actions_are_not_the_envs_state():
+    env = BoxPushingEnv(1, 2, seed=0)
+    td = env.reset()
+    td["agents", "action"] = torch.tensor([[5, 5]])
+    out = env.step(td)
+    td["agents", "action"][0, 0] = 0  # editing the action afterwards
+    assert out["next", "agents", "region"].tolist() == [[5, 5]]
+    out["next", "info", "box_pose"][0, 0] += 100.0  # editing a returned pose
+    nxt = out["next"].clone()
+    nxt["agents", "action"] = torch.tensor([[2, 5]])  # no net motion
+    pose = env.step(nxt)["next", "info", "box_pose"][0]
+    assert pose[0].item() == pytest.approx(130.0)
+
+
+def test_partial_reset_keeps_other_worlds_done_flags():
+    env = BoxPushingEnv(3, 2, BoxPushingConfig(max_steps=1), seed=0)
+    td = env.reset()
+    td["agents", "action"] = torch.full((3, 2), 2)
+    nxt = env.step(td)["next"]
+    assert nxt["done"].all()
+    nxt.set("_reset", torch.tensor([[True], [False], [False]]))
+    out = env.reset(nxt)
+    assert out["done"][:, 0].tolist() == [False, True, True]
+    assert out["info", "outcome"].tolist() == [0, 3, 3]
+
+
+def test_heading_stays_wrapped_and_s9_below_one():
+    env = BoxPushingEnv(1, 10, BoxPushingConfig(obstacles=(), box_start=(300.0, 240.0, 0.0)))
+    td = env.reset()
+    for _ in range(30):  # 5 pairs turning +10 degrees each: 50 degrees a step
+        td["agents", "action"] = torch.tensor([[0, 3] * 5])
+        td = env.step(td)["next"]
+        theta = td["info", "box_pose"][0, 2].item()
+        assert -3.1416 <= theta <= 3.1416
+    obs = td["agents", "observation"]
+    assert (obs[..., 8] < 1.0).all() and (obs[..., 8] >= -1.0).all()
+    from sosrl.envs.box_pushing.observation import goal_angle
+
+    tiny = torch.tensor([[100.0, 240.0, -1e-8]])  # just below the goal direction, float32
+    assert 0.0 <= goal_angle(env.params, tiny).item() < 2 * math.pi

@@ -16,6 +16,7 @@ from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import N_ACTIONS, BoxPushingParams, contact_along, step_motion
 from sosrl.envs.box_pushing.observation import observe
 from sosrl.envs.box_pushing.reward import COMPONENTS, reward_and_end
+from sosrl.envs.geometry import wrap_angle
 from sosrl.envs.outcome import Outcome
 
 
@@ -150,7 +151,8 @@ class BoxPushingEnv(EnvBase):
         if reward is not None:
             agents["reward"] = reward[:, None, None].expand(e, n, 1)
         info = {f"reward_{k}": v for k, v in components.items()}
-        info.update(box_pose=self._pose, step_count=self._steps, outcome=outcome)
+        # Copies: a caller editing its outputs in place must not move the worlds.
+        info.update(box_pose=self._pose.clone(), step_count=self._steps.clone(), outcome=outcome)
         return TensorDict(
             {
                 "agents": TensorDict(agents, batch_size=(e, n), device=self.device),
@@ -209,22 +211,35 @@ class BoxPushingEnv(EnvBase):
 
     def _reset_proc_data(self, tensordict, tensordict_reset):
         # _reset returns every world's current data, fresh where "_reset" is set and unchanged
-        # elsewhere, so the whole output replaces the input: the base class's masked merge
+        # elsewhere, so its output replaces the input wholesale: the base class's masked merge
         # (a `where` over every entry, the most expensive part of a partial reset) is not needed.
-        if tensordict is not None:
-            tensordict.pop("_reset", None)
-        return super()._reset_proc_data(tensordict, tensordict_reset)
+        # Two things of that merge are kept: worlds not reset keep their done flags and outcome,
+        # and worlds reset must come back not done. Input entries the env does not produce
+        # (e.g. a policy's outputs) are kept as they are, not zeroed.
+        mask = None if tensordict is None else tensordict.pop("_reset", None)
+        if mask is None:
+            return super()._reset_proc_data(tensordict, tensordict_reset)
+        self._complete_done(self.full_done_spec, tensordict_reset)
+        keep = ~mask.reshape(self.num_envs, 1)
+        for key in ("done", "terminated", "truncated"):
+            if key in tensordict.keys():
+                tensordict_reset.set(key, tensordict.get(key) & keep)
+        if ("info", "outcome") in tensordict.keys(True):
+            outcome = torch.where(keep[:, 0], tensordict.get(("info", "outcome")), Outcome.RUNNING)
+            tensordict_reset.set(("info", "outcome"), outcome)
+        return tensordict.update(tensordict_reset)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action"))
         path = step_motion(self.params, self._pose, actions)  # [S, E] poses along the step
         collided, reached = contact_along(self.params, path)
         pose_new = path.end()
+        pose_new[:, 2] = wrap_angle(pose_new[:, 2])  # keep logged headings in (-π, π]
         self._steps = self._steps + 1
         result = reward_and_end(
             self.config, self.params, self._pose, pose_new, collided, reached, self._steps
         )
-        self._pose, self._region = pose_new, actions
+        self._pose, self._region = pose_new, actions.clone()
         self._obs = self._observe(pose_new)
         self._components = result.components
         return self._output(

@@ -20,7 +20,8 @@ N_SECTORS = 8
 def goal_angle(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
     """θ_g ``[E]`` in radians, ``[0, 2π)``: the box x-axis relative to the centre→goal direction."""
     to_goal = torch.atan2(params.goal[1] - pose[..., 1], params.goal[0] - pose[..., 0])
-    return torch.remainder(pose[..., 2] - to_goal, TWO_PI)
+    angle = torch.remainder(pose[..., 2] - to_goal, TWO_PI)
+    return torch.where(angle >= TWO_PI, angle - TWO_PI, angle)  # remainder can round up to 2π
 
 
 def goal_distance(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
@@ -34,6 +35,10 @@ def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch
     SPEC §2: sector k covers [k·45°, (k+1)·45°) from the box x-axis; a bit is 1 when any point of
     an obstacle or a wall lies in that sector within ``radius`` of the box centre. Exact: see
     :func:`~sosrl.envs.geometry.wall_targets` and :func:`~sosrl.envs.geometry.disc_targets`.
+    Sectors are treated as closed: a wall or disc that only touches the boundary ray between two
+    sectors lights both (the spec's half-open sectors would light one). Such exact tangencies
+    can occur on the 5-px lattice of poses, but whether a float computation lands exactly on
+    them is decided by rounding, so no implementation can honour the half-open rule reliably.
     """
     x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
     cos, sin = torch.cos(theta), torch.sin(theta)
