@@ -21,3 +21,20 @@ env:
   goal_reward: 900
   max_steps: 500
   distance_input: false
+train:                             # SPEC §1
+  runs: 100
+  episodes: 16000
+  hidden: [16]
+  buffer_size: 1000
+  batch_size: 32
+  gamma: 0.99
+  lr: 0.001
+  eps_init: 1.0
+  eps_end: 0.005
+  eps_steps: 100000
+  target_update: 200
+  loss: l2
+  double_dqn: false
+  device: cpu
+  log_every: 500
+  out_dir: runs

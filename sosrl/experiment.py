@@ -8,18 +8,19 @@ a YAML file; ``key.sub=value`` overrides apply on top. The ``env`` section's sch
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from sosrl.config import ConfigError, apply_overrides, check, from_dict, load_yaml, to_dict
 from sosrl.envs.registry import TASKS, get_task
+from sosrl.trainers.config import TrainConfig
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """What to run: the task, the team and the env parameters.
+    """What to run: the task, the team, how to train it, and the env parameters.
 
     ``env`` holds the task's own config dataclass (e.g.
     :class:`~sosrl.envs.box_pushing.BoxPushingConfig`).
@@ -29,6 +30,7 @@ class ExperimentConfig:
     n_agents: int = 5
     """Team size N."""
     seed: int = 0
+    train: TrainConfig = field(default_factory=TrainConfig)
     env: Any = None
 
     def validate(self, prefix: str = "") -> None:

@@ -11,19 +11,19 @@ from sosrl.experiment import ExperimentConfig, load_config
 DEFAULT_PRESET = "box_pushing"
 
 
-def add_config_arguments(p: argparse.ArgumentParser) -> None:
+def add_config_arguments(p: argparse.ArgumentParser, default: str = DEFAULT_PRESET) -> None:
     p.add_argument(
         "config",
         nargs="*",
         metavar="[PRESET|CONFIG.yaml] [key=value ...]",
-        help=f"a preset name or YAML file (default: {DEFAULT_PRESET}), then dotted overrides "
+        help=f"a preset name or YAML file (default: {default}), then dotted overrides "
         "such as n_agents=4 env.substeps=10",
     )
 
 
-def config_from_args(items: list[str]) -> ExperimentConfig:
-    """Split ``[SOURCE] [key=value ...]`` and load the config."""
-    source, overrides = DEFAULT_PRESET, list(items)
+def config_from_args(items: list[str], default: str = DEFAULT_PRESET) -> ExperimentConfig:
+    """Split ``[SOURCE] [key=value ...]`` and load the config (``default`` when no source)."""
+    source, overrides = default, list(items)
     if overrides and "=" not in overrides[0]:
         source = overrides.pop(0)
     for item in overrides:

@@ -1,0 +1,84 @@
+"""Hyper-parameters of independent deep Q-learning (SPEC §1), defaults from box-pushing."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from sosrl.config import check
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a team is trained: R independent runs of IQL, each with N agents.
+
+    Sizes of the networks' inputs and outputs are read from the env's specs, not set here.
+    """
+
+    runs: int = 100
+    """R, independent runs (seeds) trained together, one world each."""
+    episodes: int = 16_000
+    """Training episodes per run; a run's final networks are those at the end of its last one."""
+    hidden: tuple[int, ...] = (16,)
+    """Hidden layer widths of each agent's dueling Q-network."""
+    buffer_size: int = 1_000
+    """Replay memory per agent (FIFO), in transitions."""
+    batch_size: int = 32
+    """Mini-batch per agent and gradient step."""
+    gamma: float = 0.99
+    lr: float = 1e-3
+    """Adam learning rate."""
+    eps_init: float = 1.0
+    eps_end: float = 0.005
+    eps_steps: int = 100_000
+    """Env steps over which ε falls linearly from eps_init to eps_end."""
+    target_update: int = 200
+    """Env steps between hard copies of each network into its target."""
+    loss: Literal["l2", "smooth_l1"] = "l2"
+    """Squared TD error (the paper's) or Huber."""
+    double_dqn: bool = False
+    device: str = "cpu"
+    log_every: int = 500
+    """Env steps between TensorBoard scalars."""
+    out_dir: str = "runs"
+    """Folder in which each training gets its own run directory."""
+    name: str = ""
+    """Run directory name; default ``<task>-N<n_agents>-<date>-<time>``."""
+
+    def validate(self, prefix: str = "") -> None:
+        p = f"{prefix}." if prefix else ""
+        for field in (
+            "runs",
+            "episodes",
+            "buffer_size",
+            "batch_size",
+            "eps_steps",
+            "target_update",
+            "log_every",
+        ):
+            value = getattr(self, field)
+            check(value >= 1, f"{p}{field}", value, "must be an integer >= 1")
+        check(
+            len(self.hidden) >= 1 and min(self.hidden) >= 1,
+            f"{p}hidden",
+            self.hidden,
+            "must list at least one width >= 1",
+        )
+        check(
+            self.batch_size <= self.buffer_size,
+            f"{p}batch_size",
+            self.batch_size,
+            f"must not exceed buffer_size ({self.buffer_size})",
+        )
+        check(0.0 <= self.gamma <= 1.0, f"{p}gamma", self.gamma, "must lie in [0, 1]")
+        check(self.lr > 0, f"{p}lr", self.lr, "must be positive")
+        for field in ("eps_init", "eps_end"):
+            value = getattr(self, field)
+            check(0.0 <= value <= 1.0, f"{p}{field}", value, "must lie in [0, 1]")
+        check(
+            self.device == "cpu" or self.device.startswith("cuda"),
+            f"{p}device",
+            self.device,
+            "must be cpu or cuda[:i]",
+        )
+        check("/" not in self.name, f"{p}name", self.name, "must be a plain folder name")

@@ -1,0 +1,170 @@
+"""The run directory of a training: what is written, atomically, and how networks load back.
+
+Layout (``<out_dir>/<name>/``):
+
+* ``config.yaml`` — the resolved config, written before training starts;
+* ``episodes.npz`` — per-run, per-episode return, reward terms, length, outcome;
+* ``networks.pt`` — every run's final networks (plain tensors, loads with ``weights_only``);
+* ``summary.json`` — the greedy test of every run (outcome, return, length) and the score;
+* ``trajectory.png`` — motion trace of a greedy episode (a successful one where there is one);
+* ``tb/`` — TensorBoard logs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+import yaml
+
+from sosrl.config import ConfigError
+from sosrl.experiment import ExperimentConfig, resolved
+from sosrl.modules.dueling import BatchedDuelingQNet
+
+if TYPE_CHECKING:
+    from sosrl.trainers.iql import TrainResult
+
+NETWORKS_FORMAT = "sosrl.networks/1"
+
+
+def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
+    """Make the run directory and write ``config.yaml``; refuse one that already has files."""
+    run_dir = Path(cfg.train.out_dir) / name
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise ConfigError("train.name", name, f"run directory {run_dir} exists and is not empty")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(resolved(cfg), sort_keys=False))
+    return run_dir
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def save_networks(net: BatchedDuelingQNet, path: Path, meta: dict[str, Any]) -> Path:
+    """Write networks as plain tensors and numbers (safe to load with ``weights_only=True``)."""
+    payload = {
+        "format": NETWORKS_FORMAT,
+        "runs": net.n_runs,
+        "agents": net.n_agents,
+        "in_features": net.in_features,
+        "hidden": list(net.hidden),
+        "n_actions": net.n_actions,
+        "weights": [w.detach().cpu().clone() for w in net.weights],
+        "biases": [b.detach().cpu().clone() for b in net.biases],
+        "meta": meta,
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_networks(path: str | Path, device: str = "cpu") -> BatchedDuelingQNet:
+    """Load ``networks.pt`` back into a :class:`BatchedDuelingQNet` (never unpickles code)."""
+    path = Path(path)
+    try:
+        payload = torch.load(path, map_location=device, weights_only=True)
+    except Exception as err:  # a truncated, foreign or hostile file
+        raise ValueError(f"{path}: not a sosrl networks file ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != NETWORKS_FORMAT:
+        raise ValueError(f"{path}: not a sosrl networks file (format {NETWORKS_FORMAT} expected)")
+    net = BatchedDuelingQNet(
+        payload["runs"],
+        payload["agents"],
+        payload["in_features"],
+        payload["hidden"],
+        payload["n_actions"],
+        device=device,
+    )
+    with torch.no_grad():
+        for dst, src in zip(
+            [*net.weights, *net.biases], [*payload["weights"], *payload["biases"]], strict=True
+        ):
+            if dst.shape != src.shape:
+                raise ValueError(
+                    f"{path}: tensor of shape {tuple(src.shape)} where "
+                    f"{tuple(dst.shape)} was expected"
+                )
+            dst.copy_(src)
+    return net
+
+
+def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> None:
+    """Write everything a finished training leaves behind into ``result.run_dir``."""
+    run_dir = result.run_dir
+    assert run_dir is not None
+    result.episodes.save(run_dir / "episodes.npz")
+    save_networks(
+        result.networks,
+        run_dir / "networks.pt",
+        {"task": cfg.task, "seed": cfg.seed, "env_steps": result.env_steps},
+    )
+    g = result.greedy
+    score = float(g.success.float().mean() * 100.0)
+    summary = {
+        "task": cfg.task,
+        "n_agents": cfg.n_agents,
+        "runs": cfg.train.runs,
+        "episodes_per_run": cfg.train.episodes,
+        "env_steps": result.env_steps,
+        "greedy": {
+            "success_percent": score,
+            "outcome": g.outcome.tolist(),
+            "return": [round(float(x), 4) for x in g.returns],
+            "length": g.length.tolist(),
+        },
+    }
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    frame = _trajectory(result, cfg)
+    if frame is not None:
+        from sosrl.envs.drawing import save_png
+
+        save_png(frame, run_dir / "trajectory.png")
+    if logger is not None:
+        if frame is not None:
+            logger.add_image("greedy/trajectory", frame, dataformats="HWC")
+        flat = {
+            k: v
+            for k, v in _flatten(resolved(cfg)).items()
+            if isinstance(v, (int, float, str, bool))
+        }
+        logger.add_hparams(flat, {"hparam/greedy_success_percent": score}, run_name=".")
+        logger.flush()
+
+
+def _trajectory(result: TrainResult, cfg: ExperimentConfig):
+    if cfg.task != "box_pushing":
+        return None
+    from sosrl.envs.box_pushing.render import render_trace
+
+    g = result.greedy
+    winners = g.success.nonzero().flatten()
+    run = int(winners[0]) if len(winners) else 0
+    steps = int(g.length[run])
+    caption = f"greedy, run {run}, N = {cfg.n_agents}: {_name(int(g.outcome[run]))}, {steps} steps"
+    return render_trace(cfg.env, g.poses[run, : steps + 1], caption=caption)
+
+
+def _name(code: int) -> str:
+    from sosrl.envs.outcome import Outcome
+
+    return Outcome(code).name.lower()
+
+
+def _flatten(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in data.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        elif isinstance(v, list):
+            out[key] = str(v)
+        else:
+            out[key] = v
+    return out

@@ -1,0 +1,109 @@
+"""One replay memory per (run, agent), all in one TorchRL buffer (SPEC §1).
+
+The buffer's ``LazyTensorStorage`` holds ``[buffer_size, R·N]`` transitions: column ``k = r·N + n``
+is the FIFO memory of agent ``n`` of run ``r``, written one env step at a time. The
+:class:`PerNetworkSampler` draws, for every column independently, ``batch_size`` uniform indices
+among its filled rows, so each learner trains on its own memory only. ``ReplayBuffer`` is used
+rather than ``TensorDictReplayBuffer``, whose ``extend`` of a ``[K, 1]`` step into a 2-d storage
+fails in torchrl 0.14; it returns TensorDicts all the same.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import Sampler
+
+
+class PerNetworkSampler(Sampler):
+    """Independent uniform mini-batches for each of ``K`` memories (storage columns).
+
+    Returns indices ``(t, k)`` of length ``K·batch_size``, grouped by column: rows
+    ``k·B .. (k+1)·B - 1`` of the sample belong to memory ``k``. Draws from its own generator.
+    """
+
+    def __init__(self, n_memories: int, batch_size: int, generator: torch.Generator):
+        super().__init__()
+        self.n_memories, self.per_memory, self.generator = n_memories, batch_size, generator
+        self._columns = torch.arange(n_memories).repeat_interleave(batch_size)
+
+    def sample(self, storage, batch_size: int) -> tuple[tuple[torch.Tensor, torch.Tensor], dict]:
+        filled = storage.shape[0]  # rows written so far (all columns fill together)
+        rows = torch.randint(filled, (self.n_memories * self.per_memory,), generator=self.generator)
+        return (rows, self._columns), {}
+
+    def _empty(self) -> None:
+        return None
+
+    def dumps(self, path) -> None:
+        return None
+
+    def loads(self, path) -> None:
+        return None
+
+    def state_dict(self) -> dict:
+        return {"generator": self.generator.get_state()}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        self.generator.set_state(state_dict["generator"])
+
+
+def make_replay_buffer(
+    n_memories: int, buffer_size: int, batch_size: int, generator: torch.Generator, device
+) -> ReplayBuffer:
+    """A buffer of ``n_memories`` FIFO memories of ``buffer_size`` transitions each."""
+    storage = LazyTensorStorage(buffer_size * n_memories, ndim=2, device=device)
+    sampler = PerNetworkSampler(n_memories, batch_size, generator)
+    return ReplayBuffer(storage=storage, sampler=sampler, batch_size=n_memories * batch_size)
+
+
+def filled_rows(buffer: ReplayBuffer) -> int:
+    """Transitions held by each memory."""
+    return 0 if len(buffer) == 0 else buffer.storage.shape[0]
+
+
+def transitions(batch: TensorDictBase) -> TensorDict:
+    """One collector step ``[R, 1]`` as per-agent transitions ``[R·N, 1]`` for the buffer.
+
+    Observation, action, next observation and the team reward per agent; ``done`` and
+    ``terminated`` are copied to every agent (SPEC §1: agents share state and reward).
+    """
+    runs, agents = (
+        batch.get(("agents", "action")).shape[0],
+        batch.get(("agents", "action")).shape[-1],
+    )
+    k = runs * agents
+
+    def per_agent(key) -> torch.Tensor:  # [R, 1, N, ...] -> [R·N, 1, ...]
+        x = batch.get(key)
+        return x.transpose(1, 2).reshape(k, 1, *x.shape[3:])
+
+    def shared(key) -> torch.Tensor:  # [R, 1, 1] -> [R·N, 1, 1]
+        x = batch.get(key)
+        return x[:, None].expand(runs, agents, *x.shape[1:]).reshape(k, *x.shape[1:])
+
+    return TensorDict(
+        {
+            "agents": {
+                "observation": per_agent(("agents", "observation")),
+                "action": per_agent(("agents", "action")),
+            },
+            "next": {
+                "agents": {
+                    "observation": per_agent(("next", "agents", "observation")),
+                    "reward": per_agent(("next", "agents", "reward")),
+                    "done": shared(("next", "done")),
+                    "terminated": shared(("next", "terminated")),
+                }
+            },
+        },
+        batch_size=(k, 1),
+        device=batch.device,
+    )
+
+
+def sample_for_loss(buffer: ReplayBuffer, runs: int, agents: int) -> TensorDictBase:
+    """A mini-batch for every network, shaped ``[B, R, N]`` as the loss expects."""
+    sample = buffer.sample()
+    return sample.reshape(runs, agents, -1).permute(2, 0, 1)

@@ -1,0 +1,198 @@
+"""IQL trainer: TD targets, schedules, target copies, independence of runs, learning."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from sosrl.config import ConfigError
+from sosrl.envs import BoxPushingEnv
+from sosrl.experiment import load_config
+from sosrl.modules import exploration, q_actor, q_net_for_env
+from sosrl.trainers.config import TrainConfig
+from sosrl.trainers.iql import (
+    make_loss,
+    make_optimizer,
+    make_target_updater,
+    run_seeds,
+    train,
+    update_step,
+)
+from sosrl.trainers.outputs import load_networks
+
+EASY = [
+    "n_agents=2",
+    "env.obstacles=[]",
+    "env.box_start=[130, 240, 0]",
+    "env.goal=[330, 240]",
+    "env.goal_line_x=330",
+    "env.max_steps=60",
+    "train.eps_end=0.05",
+    "train.eps_steps=3000",
+    "train.log_every=100",
+]
+
+
+def pieces(runs=3, agents=2, **train_kw):
+    env = BoxPushingEnv(runs, agents, seed=0, dtype=torch.float64)
+    net = q_net_for_env(env, (16,), seeds=run_seeds(0, runs))
+    actor = q_actor(net, env.full_action_spec)
+    return net, make_loss(actor, TrainConfig(runs=runs, **train_kw))
+
+
+def sample(runs, agents, batch, *, terminated, truncated, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    shape = (batch, runs, agents)
+    done = terminated | truncated
+    return TensorDict(
+        {
+            "agents": {
+                "observation": torch.rand(*shape, 9, generator=g, dtype=torch.float64),
+                "action": torch.randint(6, shape, generator=g),
+            },
+            "next": {
+                "agents": {
+                    "observation": torch.rand(*shape, 9, generator=g, dtype=torch.float64),
+                    "reward": torch.randn(*shape, 1, generator=g, dtype=torch.float64),
+                    "done": done.expand(*shape, 1).clone(),
+                    "terminated": terminated.expand(*shape, 1).clone(),
+                }
+            },
+        },
+        batch_size=shape,
+    )
+
+
+@pytest.mark.parametrize(
+    ("terminated", "truncated"), [(True, False), (False, True), (False, False)]
+)
+def test_td_target_bootstraps_through_truncation_only(terminated, truncated):
+    net, loss = pieces()
+    td = sample(3, 2, 4, terminated=torch.tensor(terminated), truncated=torch.tensor(truncated))
+    out = loss(td.clone())["loss"].reshape(4, 3, 2)
+    with torch.no_grad():
+        q = net(td["agents", "observation"]).gather(-1, td["agents", "action"][..., None])[..., 0]
+        next_max = net(td["next", "agents", "observation"]).max(-1).values  # target == online
+        r = td["next", "agents", "reward"][..., 0]
+        y = r if terminated else r + 0.99 * next_max
+    assert torch.allclose(out, (q - y) ** 2)
+
+
+def test_epsilon_anneals_linearly_per_env_step():
+    env = BoxPushingEnv(2, 2)
+    explore = exploration(env.full_action_spec, 1.0, 0.005, 100)
+    seen = []
+    for _ in range(120):
+        seen.append(float(explore.eps))
+        explore.step(1)
+    assert seen[0] == pytest.approx(1.0)
+    assert seen[50] == pytest.approx(1.0 - 0.995 * 0.5, abs=1e-6)
+    assert seen[100] == pytest.approx(0.005, abs=1e-6) and seen[119] == pytest.approx(
+        0.005, abs=1e-6
+    )
+
+
+def test_target_networks_copy_every_200_steps():
+    net, loss = pieces()
+    updater = make_target_updater(loss, 200)
+    copies = []
+    for step in range(1, 1001):
+        with torch.no_grad():
+            net.weights[0].add_(1.0)  # the online networks move every step
+        before = loss.target_value_network_params.clone()
+        updater.step()
+        after = loss.target_value_network_params
+        if not (before == after).all():
+            copies.append(step)
+            assert torch.equal(after["module", "0", "module", "weights", "0"], net.weights[0])
+    assert copies == [200, 400, 600, 800, 1000]
+
+
+def test_one_runs_data_never_moves_another_runs_parameters():
+    def updated(td):
+        net, loss = pieces()
+        optim = make_optimizer(net, 1e-3)
+        for _ in range(3):
+            update_step(loss, optim, td.clone(), 4)
+        return [p.detach().clone() for p in net.parameters()]
+
+    f = torch.tensor(False)
+    base = sample(3, 2, 4, terminated=f, truncated=f)
+    other = base.clone()
+    other["next", "agents", "reward"][:, 1] += 5.0  # run 1's rewards change
+    other["agents", "observation"][:, 1] += 0.3  # and its observations
+    for a, b in zip(updated(base), updated(other), strict=True):
+        assert torch.equal(a[:2], b[:2]) and torch.equal(a[4:], b[4:])  # runs 0 and 2: bit-equal
+        assert not torch.equal(a[2:4], b[2:4])
+
+
+def test_run_seeds_depend_on_the_seed_and_index_only():
+    assert run_seeds(3, 5)[:2] == run_seeds(3, 2)
+    assert len(set(run_seeds(3, 100))) == 100
+    assert run_seeds(3, 2) != run_seeds(4, 2)
+
+
+def test_train_config_errors():
+    for override, field in [
+        ("train.runs=0", "train.runs"),
+        ("train.batch_size=2000", "train.batch_size"),
+        ("train.gamma=1.5", "train.gamma"),
+        ("train.loss=huber", "train.loss"),
+        ("train.hidden=[]", "train.hidden"),
+        ("train.device=tpu", "train.device"),
+        ("train.optimiser=sgd", "train.optimiser"),
+    ]:
+        with pytest.raises(ConfigError) as err:
+            load_config("box_pushing", [override])
+        assert str(err.value).startswith(field), override
+
+
+def test_learning_is_real_on_an_easy_layout():
+    """The paper's quality-of-knowledge test: greedy success in most runs after training."""
+    cfg = load_config("box_pushing", [*EASY, "train.runs=8", "train.episodes=150"])
+    result = train(cfg)
+    assert result.greedy.success.sum() >= 6
+    returns = result.episodes.returns
+    assert returns[:, -20:].mean() > returns[:, :20].mean() + 100
+    # Different seeds give different runs.
+    assert not torch.equal(returns[0], returns[1])
+    assert (result.episodes.count == 150).all()
+
+
+def test_same_config_same_result_and_outputs(tmp_path):
+    from sosrl.trainers.outputs import create_run_dir
+
+    overrides = [*EASY, "train.runs=2", "train.episodes=6", f"train.out_dir={tmp_path}"]
+    results = []
+    for name in ("a", "b"):
+        cfg = load_config("box_pushing", [*overrides, f"train.name={name}"])
+        results.append(train(cfg, create_run_dir(cfg, name)))
+    a, b = results
+    assert torch.equal(a.episodes.returns, b.episodes.returns)
+    for p, q in zip(a.networks.parameters(), b.networks.parameters(), strict=True):
+        assert torch.equal(p, q)
+    run = tmp_path / "a"
+    for name in ("config.yaml", "episodes.npz", "networks.pt", "summary.json", "trajectory.png"):
+        assert (run / name).stat().st_size > 0, name
+    data = np.load(run / "episodes.npz")
+    assert data["returns"].shape == (2, 6) and set(data["outcomes"].ravel()) <= {1, 2, 3}
+    summary = json.loads((run / "summary.json").read_text())
+    assert len(summary["greedy"]["outcome"]) == 2
+    net = load_networks(run / "networks.pt")
+    for p, q in zip(net.parameters(), a.networks.parameters(), strict=True):
+        assert torch.equal(p, q)
+    cfg = load_config("box_pushing", [*overrides, "train.name=a"])
+    with pytest.raises(ConfigError, match="not empty"):
+        create_run_dir(cfg, "a")
+
+
+def test_load_networks_rejects_foreign_files(tmp_path):
+    bad = tmp_path / "x.pt"
+    torch.save({"format": "other"}, bad)
+    with pytest.raises(ValueError, match="not a sosrl networks file"):
+        load_networks(bad)
+    bad.write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not a sosrl networks file"):
+        load_networks(bad)
