@@ -59,3 +59,44 @@ def test_bench_rejects_bad_arguments(tmp_path):
     assert main(["bench", "--envs", "0"]) == 2
     assert main(["bench", "--envs", "a,b"]) == 2
     assert main(["bench", "--json", str(tmp_path)]) == 2
+
+
+def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tests_helpers import EASY_LAYOUT
+
+    argv = [
+        "train",
+        *EASY_LAYOUT,
+        "train.runs=2",
+        "train.episodes=8",
+        "train.log_every=20",
+        f"train.out_dir={tmp_path}",
+        "train.name=tiny",
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    run = tmp_path / "tiny"
+    for name in ("config.yaml", "episodes.npz", "networks.pt", "summary.json", "trajectory.png"):
+        assert (run / name).is_file(), name
+    assert "greedy test" in capsys.readouterr().out
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    for tag in (
+        "episode/return",
+        "episode/return_sem",
+        "episode/success_rate",
+        "episode/reward_rotation",
+        "train/epsilon",
+        "train/loss",
+        "train/q_mean",
+        "perf/run_steps_per_s",
+    ):
+        assert tag in tags, tag
+    assert "greedy/trajectory" in events.Tags()["images"]
+    # A second training into the same directory is refused before anything runs.
+    before = (run / "networks.pt").read_bytes()
+    assert main(argv) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (run / "networks.pt").read_bytes() == before

@@ -6,33 +6,24 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from tests_helpers import EASY_LAYOUT
 
 from sosrl.config import ConfigError
 from sosrl.envs import BoxPushingEnv
 from sosrl.experiment import load_config
 from sosrl.modules import exploration, q_actor, q_net_for_env
-from sosrl.trainers.config import TrainConfig
-from sosrl.trainers.iql import (
+from sosrl.trainers.components import (
     make_loss,
     make_optimizer,
     make_target_updater,
     run_seeds,
-    train,
     update_step,
 )
+from sosrl.trainers.config import TrainConfig
+from sosrl.trainers.iql import train
 from sosrl.trainers.outputs import load_networks
 
-EASY = [
-    "n_agents=2",
-    "env.obstacles=[]",
-    "env.box_start=[130, 240, 0]",
-    "env.goal=[330, 240]",
-    "env.goal_line_x=330",
-    "env.max_steps=60",
-    "train.eps_end=0.05",
-    "train.eps_steps=3000",
-    "train.log_every=100",
-]
+EASY = EASY_LAYOUT
 
 
 def pieces(runs=3, agents=2, **train_kw):
@@ -196,3 +187,56 @@ def test_load_networks_rejects_foreign_files(tmp_path):
     bad.write_bytes(b"garbage")
     with pytest.raises(ValueError, match="not a sosrl networks file"):
         load_networks(bad)
+
+
+def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from sosrl.cli import main
+
+    overrides = [
+        *EASY,
+        "train.runs=3",
+        "train.episodes=60",
+        "train.checkpoint_every=25",
+        f"train.out_dir={tmp_path}",
+    ]
+    assert main(["train", *overrides, "train.name=whole", "--no-progress"]) == 0
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sosrl", "train", *overrides, "train.name=killed", "--no-progress"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    killed = tmp_path / "killed"
+    deadline = time.time() + 120
+    while not (killed / "checkpoint.pt").exists() and proc.poll() is None:
+        assert time.time() < deadline, "no checkpoint appeared"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "summary.json").exists(), "the run finished before it was killed"
+    at = torch.load(killed / "checkpoint.pt", weights_only=True)["env_steps"]
+    total = json.loads((tmp_path / "whole" / "summary.json").read_text())["env_steps"]
+    assert 0 < at < total
+
+    assert main(["train", "--resume", str(killed), "--no-progress"]) == 0
+    whole = np.load(tmp_path / "whole" / "episodes.npz")
+    resumed = np.load(killed / "episodes.npz")
+    for key in whole.files:
+        assert np.array_equal(whole[key], resumed[key]), key
+    a = load_networks(tmp_path / "whole" / "networks.pt")
+    b = load_networks(killed / "networks.pt")
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(p, q)
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary == json.loads((tmp_path / "whole" / "summary.json").read_text())
+    # Resuming a finished run does nothing; resuming with overrides is refused.
+    assert main(["train", "--resume", str(killed)]) == 0
+    assert main(["train", "n_agents=3", "--resume", str(killed)]) == 2

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import torch
 
 from sosrl.cli.common import add_config_arguments, config_from_args
 from sosrl.config import ConfigError
-from sosrl.trainers.iql import train
+from sosrl.experiment import ExperimentConfig, load_config
+from sosrl.trainers.iql import CHECKPOINT, train
 from sosrl.trainers.outputs import create_run_dir
 
 QUICK_PRESET = "box_pushing_quick"
@@ -23,24 +25,49 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         f"independent deep Q-learning. With no config the quick preset {QUICK_PRESET!r} runs.",
     )
     add_config_arguments(p, default=QUICK_PRESET)
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue a stopped training")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
 
 
+def _resume_target(args: argparse.Namespace) -> tuple[ExperimentConfig, Path]:
+    if args.config:
+        raise ConfigError(
+            "--resume",
+            args.resume,
+            "takes no config or overrides: the run directory's config.yaml is used",
+        )
+    run_dir = Path(args.resume)
+    for name in ("config.yaml", CHECKPOINT):
+        if not (run_dir / name).is_file():
+            raise ConfigError("--resume", args.resume, f"no {name} in this run directory")
+    return load_config(str(run_dir / "config.yaml")), run_dir
+
+
 def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args.config, default=QUICK_PRESET)
     if args.threads < 1:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
+    if args.resume:
+        cfg, run_dir = _resume_target(args)
+        if (run_dir / "summary.json").is_file():
+            print(f"{run_dir} has finished already (summary.json exists); nothing to do")
+            return 0
+    else:
+        cfg = config_from_args(args.config, default=QUICK_PRESET)
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("train.device", cfg.train.device, "CUDA is not available here")
-    name = cfg.train.name or f"{cfg.task}-N{cfg.n_agents}-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir = create_run_dir(cfg, name)
+    if not args.resume:
+        name = cfg.train.name or f"{cfg.task}-N{cfg.n_agents}-{time.strftime('%Y%m%d-%H%M%S')}"
+        run_dir = create_run_dir(cfg, name)
     torch.set_num_threads(args.threads)
     from torch.utils.tensorboard import SummaryWriter
 
-    print(f"training {cfg.train.runs} runs of {cfg.task} with N = {cfg.n_agents} -> {run_dir}")
+    verb = "resuming" if args.resume else "training"
+    print(f"{verb} {cfg.train.runs} runs of {cfg.task} with N = {cfg.n_agents} -> {run_dir}")
     with SummaryWriter(str(run_dir / "tb")) as writer:
-        result = train(cfg, run_dir, progress=not args.no_progress, logger=writer)
+        result = train(
+            cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress, logger=writer
+        )
     score = float(result.greedy.success.float().mean() * 100)
     print(f"greedy test: {score:.0f}% of {cfg.train.runs} runs succeed; outputs in {run_dir}")
     return 0

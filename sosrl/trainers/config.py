@@ -40,6 +40,8 @@ class TrainConfig:
     device: str = "cpu"
     log_every: int = 500
     """Env steps between TensorBoard scalars."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"
     """Folder in which each training gets its own run directory."""
     name: str = ""
@@ -80,5 +82,11 @@ class TrainConfig:
             f"{p}device",
             self.device,
             "must be cpu or cuda[:i]",
+        )
+        check(
+            self.checkpoint_every >= 0,
+            f"{p}checkpoint_every",
+            self.checkpoint_every,
+            "must be an integer >= 0",
         )
         check("/" not in self.name, f"{p}name", self.name, "must be a plain folder name")

@@ -105,6 +105,26 @@ class EpisodeLog:
             out[name] = (float(x.mean()), sem, int(x.numel()))
         return out
 
+    def state_dict(self) -> dict:
+        """Everything needed to continue recording (for checkpoints)."""
+        return {
+            "returns": self.returns,
+            "terms": dict(self.terms),
+            "lengths": self.lengths,
+            "outcomes": self.outcomes,
+            "count": self.count,
+            "ret": self._ret,
+            "running_terms": self._terms,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("returns", "lengths", "outcomes", "count"):
+            getattr(self, name).copy_(state[name])
+        for name, values in state["terms"].items():
+            self.terms[name].copy_(values)
+        self._ret.copy_(state["ret"])
+        self._terms.copy_(state["running_terms"])
+
     def save(self, path: str | Path) -> Path:
         """Write the arrays (``returns``, ``reward_<term>``, ``lengths``, ``outcomes``,
         ``count``) to a compressed ``.npz`` file."""

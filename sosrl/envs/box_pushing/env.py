@@ -191,6 +191,30 @@ class BoxPushingEnv(EnvBase):
         self._components = components
         return self._output(components, outcome, false, false, None)
 
+    def checkpoint_state(self) -> dict:
+        """The worlds' state and the generator's, as plain tensors (for training checkpoints)."""
+        return {
+            "pose": self._pose.clone(),
+            "steps": self._steps.clone(),
+            "region": self._region.clone(),
+            "obs": self._obs.clone(),
+            "components": {k: v.clone() for k, v in self._components.items()},
+            "rng": self.rng.get_state(),
+        }
+
+    def load_checkpoint_state(self, state: dict) -> None:
+        """Restore what :meth:`checkpoint_state` returned; shapes must match this env."""
+        for name in ("pose", "steps", "region", "obs"):
+            current = getattr(self, f"_{name}")
+            if state[name].shape != current.shape:
+                raise ValueError(
+                    f"checkpoint {name} has shape {tuple(state[name].shape)}, "
+                    f"this env {tuple(current.shape)}"
+                )
+            setattr(self, f"_{name}", state[name].to(current.device, current.dtype))
+        self._components = {k: v.to(self.device) for k, v in state["components"].items()}
+        self.rng.set_state(state["rng"])
+
     def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
         """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state.
 

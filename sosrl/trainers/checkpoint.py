@@ -1,0 +1,87 @@
+"""Training checkpoints: the whole state of a :class:`~sosrl.trainers.learner.Learner`.
+
+A checkpoint holds the online, target and final networks, the optimizer, the replay memories and
+their sampler's generator, the exploration schedule, the target-copy counter, the worlds' state
+and the env's generator, the collector's carrier (the data of the step to come), the episode
+log, the step counter and the global RNG state. Restoring it into a freshly built learner for the
+same config continues the training exactly: on CPU a killed and resumed run ends bit-identical to
+an uninterrupted one. Files are written atomically and contain only tensors, numbers, strings and
+containers of them, so they load with ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from sosrl.trainers.learner import Learner
+
+FORMAT = "sosrl.checkpoint/1"
+
+
+def save_checkpoint(learner: Learner, path: str | Path) -> Path:
+    """Write ``learner``'s state to ``path`` (atomically: a crash leaves the old file)."""
+    path = Path(path)
+    carrier = learner.collector._carrier  # the collector's data for the next policy call
+    state = {
+        "format": FORMAT,
+        "env_steps": learner.env_steps,
+        "loss": learner.loss.state_dict(),  # online and target networks
+        "final": learner.final.state_dict(),
+        "optim": learner.optim.state_dict(),
+        "explore": learner.explore.state_dict(),
+        "target_counter": learner.target.counter,
+        "buffer": learner.buffer.state_dict(),
+        "env": learner.env.checkpoint_state(),
+        "carrier": carrier.to_dict(),
+        "carrier_keys": [
+            list(k) if isinstance(k, tuple) else [k] for k in carrier.keys(True, True)
+        ],
+        "log": learner.log.state_dict(),
+        "log_since": learner.log_since,
+        "torch_rng": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda_rng"] = torch.cuda.get_rng_state_all()
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(learner: Learner, path: str | Path) -> None:
+    """Restore a checkpoint into a learner freshly built from the same config."""
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # truncated, foreign or hostile file
+        raise ValueError(
+            f"{path}: not a readable sosrl checkpoint ({type(err).__name__})"
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a sosrl checkpoint (format {FORMAT} expected)")
+    device = learner.env.device
+    try:
+        learner.loss.load_state_dict(state["loss"])
+        learner.final.load_state_dict(state["final"])
+        learner.optim.load_state_dict(state["optim"])
+        learner.explore.load_state_dict(state["explore"])
+        learner.buffer.load_state_dict(state["buffer"])
+        learner.env.load_checkpoint_state(state["env"])
+        learner.log.load_state_dict(state["log"])
+    except (RuntimeError, KeyError, ValueError) as err:
+        raise ValueError(f"{path}: does not fit this config ({err})") from None
+    learner.target.counter = int(state["target_counter"])
+    learner.env_steps = int(state["env_steps"])
+    learner.log_since = state["log_since"]
+    carrier = learner.collector._carrier
+    saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
+    for key in state["carrier_keys"]:
+        key = tuple(key) if len(key) > 1 else key[0]
+        carrier.set(key, saved.get(key).to(device))
+    torch.set_rng_state(state["torch_rng"])
+    if "cuda_rng" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda_rng"])

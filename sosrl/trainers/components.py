@@ -1,0 +1,70 @@
+"""The pieces of independent deep Q-learning (SPEC §1), each a small factory over TorchRL.
+
+``DQNLoss`` with a TD(0) target on the multi-agent keys, ``HardUpdate`` target copies, Adam over
+the stacked weights, the per-network gradient step, and the per-run seeds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
+
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.trainers.config import TrainConfig
+
+
+def run_seeds(seed: int, runs: int) -> list[int]:
+    """Seeds of runs ``0..R-1``: run ``r``'s depends on ``seed`` and ``r`` only, not on R."""
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
+
+
+def make_loss(actor, cfg: TrainConfig) -> DQNLoss:
+    """``DQNLoss`` on the multi-agent keys, unreduced, with a TD(0) target (γ from ``cfg``)."""
+    loss = DQNLoss(
+        actor,
+        action_space="categorical",
+        loss_function=cfg.loss,
+        delay_value=True,
+        double_dqn=cfg.double_dqn,
+        reduction="none",
+    )
+    loss.set_keys(
+        action_value=("agents", "action_value"),
+        action=("agents", "action"),
+        value=("agents", "chosen_action_value"),
+        reward=("agents", "reward"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
+    return loss
+
+
+def make_target_updater(loss: DQNLoss, every: int) -> HardUpdate:
+    """A ``HardUpdate`` that copies on every ``every``-th call of ``.step()``.
+
+    torchrl's ``value_network_update_interval=I`` copies on every (I + 1)-th call, hence the −1.
+    """
+    return HardUpdate(loss, value_network_update_interval=every - 1)
+
+
+def update_step(
+    loss: DQNLoss, optim: torch.optim.Optimizer, sample, batch_size: int
+) -> torch.Tensor:
+    """One gradient step of every network on its own mini-batch ``sample`` ``[B, R, N]``.
+
+    The TD losses are averaged over each network's own mini-batch and summed over networks, so
+    each network's gradient is that of its own loss alone (no mean over runs rescales it, and no
+    global norm clipping couples them). Returns the per-network losses ``[R·N]``.
+    """
+    per_network = loss(sample)["loss"].reshape(batch_size, -1).mean(0)
+    optim.zero_grad(set_to_none=True)
+    per_network.sum().backward()
+    optim.step()
+    return per_network.detach()
+
+
+def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
+    """Adam over the stacked weights: elementwise, so each network has its own moments."""
+    return torch.optim.Adam(net.parameters(), lr=lr, foreach=True)

@@ -1,0 +1,112 @@
+"""Everything a many-runs IQL training holds, built from the config in one place.
+
+:func:`build_learner` wires the env (one world per run), the Q-module (one network per (run,
+agent)), the greedy actor and its ε-greedy exploration, the loss, target updater, optimizer,
+per-network replay buffer, the ``Collector`` and the episode log. :class:`Learner` is plain
+data; the loop that drives it is :func:`sosrl.trainers.iql.train`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import torch
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import ReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate
+
+from sosrl.envs.registry import make_env
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.policy import exploration, exploring_policy, q_actor, q_net_for_env
+from sosrl.trainers.components import (
+    make_loss,
+    make_optimizer,
+    make_target_updater,
+    run_seeds,
+)
+from sosrl.trainers.episodes import EpisodeLog
+from sosrl.trainers.replay import make_replay_buffer
+
+if TYPE_CHECKING:
+    from sosrl.experiment import ExperimentConfig
+
+
+@dataclass
+class Learner:
+    """The state of a training: TorchRL components plus the episode log and counters."""
+
+    env: EnvBase
+    net: BatchedDuelingQNet
+    """The online networks, ``R × N``."""
+    final: BatchedDuelingQNet
+    """Each run's networks as of the end of its last budgeted episode (filled as runs finish)."""
+    explore: EGreedyModule
+    policy: TensorDictSequential
+    loss: DQNLoss
+    target: HardUpdate
+    optim: torch.optim.Optimizer
+    buffer: ReplayBuffer
+    collector: Collector
+    log: EpisodeLog
+    env_steps: int = 0
+    log_since: torch.Tensor | None = None
+    """Episode counts at the last TensorBoard write (the window of the next one)."""
+
+
+def build_learner(cfg: ExperimentConfig) -> Learner:
+    """All components for ``cfg``, seeded: the same config gives the same training on CPU."""
+    tc = cfg.train
+    runs, agents = tc.runs, cfg.n_agents
+    torch.manual_seed(cfg.seed)  # ε-greedy draws from the global generator
+    env = make_env(cfg.task, runs, agents, cfg.env, device=tc.device, seed=cfg.seed)
+    net = q_net_for_env(env, tc.hidden, seeds=run_seeds(cfg.seed, runs))
+    actor = q_actor(net, env.full_action_spec)
+    explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, tc.eps_steps)
+    policy = exploring_policy(actor, explore)
+    loss = make_loss(actor, tc)
+    buffer = make_replay_buffer(
+        runs * agents,
+        tc.buffer_size,
+        tc.batch_size,
+        torch.Generator().manual_seed(cfg.seed + 1),
+        env.device,
+    )
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=runs,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+    )
+    components = tuple(
+        k.removeprefix("reward_")
+        for k in env.observation_spec["info"].keys()
+        if k.startswith("reward_")
+    )
+    log = EpisodeLog(runs, tc.episodes, components)
+    return Learner(
+        env=env,
+        net=net,
+        final=net.select(torch.arange(runs * agents).reshape(runs, agents)),
+        explore=explore,
+        policy=policy,
+        loss=loss,
+        target=make_target_updater(loss, tc.target_update),
+        optim=make_optimizer(net, tc.lr),
+        buffer=buffer,
+        collector=collector,
+        log=log,
+        log_since=log.count.clone(),
+    )
+
+
+def snapshot(final: BatchedDuelingQNet, net: BatchedDuelingQNet, runs: torch.Tensor) -> None:
+    """Copy the networks of ``runs`` (``[R]`` bool) from ``net`` into ``final``."""
+    rows = runs.repeat_interleave(net.n_agents).to(net.weights[0].device)
+    with torch.no_grad():
+        for dst, src in zip([*final.parameters()], [*net.parameters()], strict=True):
+            dst[rows] = src[rows]
