@@ -45,14 +45,33 @@ def test_render_keeps_existing_files_on_bad_input(tmp_path):
 
 def test_bench_writes_json(tmp_path, capsys):
     path = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--envs", "1,4", "--agents", "2", "--json", str(path)]) == 0
+    argv = [
+        "bench",
+        "--quick",
+        "--envs",
+        "1,4",
+        "--runs",
+        "1,2",
+        "--agents",
+        "2",
+        "--json",
+        str(path),
+    ]
+    assert main(argv) == 0
     data = json.loads(path.read_text())
     rows = data["results"]
-    assert [r["num_envs"] for r in rows] == [1, 4]
     for r in rows:
-        assert r["name"] == "box_pushing" and r["agents"] == 2 and r["device"] == "cpu"
-        assert r["env_steps_per_s"] > 0 and r["bare_steps_per_s"] > 0
-    assert "env-steps/s" in capsys.readouterr().out
+        for field in ("name", "runs", "agents", "device", "run_steps_per_s"):
+            assert field in r, (field, r)
+        assert r["agents"] == 2 and r["device"] == "cpu" and r["run_steps_per_s"] > 0
+    envs = [r for r in rows if r["kind"] == "env"]
+    assert [r["num_envs"] for r in envs] == [1, 4]
+    names = [(r["name"], r["runs"]) for r in rows if r["kind"] == "train"]
+    assert names == [("stock_torchrl", 1), ("sosrl", 1), ("floor", 1), ("sosrl", 2), ("floor", 2)]
+    assert data["summary_runs"] == 2
+    assert data["speedup_vs_stock"] > 0 and 0 < data["fraction_of_floor"]
+    out = capsys.readouterr().out
+    assert "env-steps/s" in out and "run-steps/s" in out
 
 
 def test_bench_rejects_bad_arguments(tmp_path):

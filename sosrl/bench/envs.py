@@ -38,7 +38,9 @@ class EnvBenchResult:
     """Bare throughput over env throughput (1.0 = the shell costs nothing)."""
 
     def to_json(self) -> dict:
-        return asdict(self)
+        # Every row of `sosrl bench --json` names runs and run-steps/s; for an env row a "run"
+        # is a world and a run-step an env step without any learning.
+        return {**asdict(self), "runs": self.num_envs, "run_steps_per_s": self.env_steps_per_s}
 
 
 def _rate(step: Callable[[int], None], num_envs: int, min_time: float, device: str) -> float:

@@ -1,51 +1,65 @@
-"""``sosrl bench``: measured throughput, printed as a table and optionally written as JSON."""
+"""``sosrl bench``: measured throughput, printed as tables and optionally written as JSON.
+
+Two parts: the environments alone (env-steps/s against the bare arithmetic) and training
+(run-steps/s of a stock TorchRL IQL loop, of sosrl's trainer at several R, and of the bare
+update arithmetic, the floor). The JSON's top level carries ``speedup_vs_stock`` (sosrl at the
+largest R over the stock loop) and ``fraction_of_floor`` (floor time over sosrl time, same R).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import platform
+import time
 
 import torch
 
 from sosrl.bench import ENV_BENCHES
+from sosrl.bench.training import bench_floor, bench_sosrl, bench_stock
 from sosrl.cli.common import output_path
 from sosrl.config import ConfigError
 
-FULL_SIZES = (1, 100, 1_000, 10_000)
+ENV_SIZES = (1, 100, 1_000, 10_000)
+RUN_COUNTS = (1, 10, 100)
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p = sub.add_parser(
         name,
-        help="measure env throughput (env-steps/s) against the bare arithmetic",
-        description="Measure each environment at several world counts with random actions, "
-        "beside the same arithmetic without the TorchRL shell.",
+        help="measure env and training throughput",
+        description="Measure env-steps/s of each environment (beside its bare arithmetic) and "
+        "run-steps/s of training: a stock TorchRL IQL loop, sosrl's trainer at several R, and "
+        "the bare update arithmetic (the floor). Box-pushing, the paper's networks.",
     )
-    p.add_argument("--quick", action="store_true", help="short timings (a few seconds in all)")
+    p.add_argument("--quick", action="store_true", help="short timings (well under 2 minutes)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--only", choices=("env", "train"), help="run one part only")
+    p.add_argument("--envs", default=",".join(map(str, ENV_SIZES)), help="world counts")
     p.add_argument(
-        "--envs",
-        default=",".join(str(s) for s in FULL_SIZES),
-        help="comma-separated world counts",
+        "--runs",
+        default=None,
+        help="run counts R for training (default 1,10,100; and 1000 on CUDA)",
     )
     p.add_argument("--agents", type=int, default=5, help="team size N (default 5)")
 
 
-def _sizes(text: str) -> list[int]:
+def _counts(text: str, field: str) -> list[int]:
     try:
-        sizes = [int(s) for s in text.split(",") if s.strip()]
+        values = [int(s) for s in text.split(",") if s.strip()]
     except ValueError:
-        raise ConfigError("--envs", text, "expected comma-separated integers") from None
-    if not sizes or min(sizes) < 1:
-        raise ConfigError("--envs", text, "world counts must be integers >= 1")
-    return sizes
+        raise ConfigError(field, text, "expected comma-separated integers") from None
+    if not values or min(values) < 1:
+        raise ConfigError(field, text, "counts must be integers >= 1")
+    return values
 
 
 def run(args: argparse.Namespace) -> int:
-    sizes = _sizes(args.envs)
+    sizes = _counts(args.envs, "--envs")
+    default_runs = (*RUN_COUNTS, 1000) if args.device.startswith("cuda") else RUN_COUNTS
+    runs = _counts(args.runs, "--runs") if args.runs else list(default_runs)
     json_path = output_path(args.json, "--json", ".json") if args.json else None
     if args.threads < 1:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
@@ -54,7 +68,32 @@ def run(args: argparse.Namespace) -> int:
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("--device", args.device, "CUDA is not available on this machine")
     torch.set_num_threads(args.threads)
-    min_time = 0.3 if args.quick else 2.0
+    min_time = 0.25 if args.quick else 2.0
+    rows: list[dict] = []
+    summary: dict[str, float] = {}
+    if args.only in (None, "env"):
+        rows += _env_part(sizes, args, min_time)
+    if args.only in (None, "train"):
+        train_rows, summary = _train_part(runs, args, min_time)
+        rows += train_rows
+    if json_path is not None:
+        meta = {
+            "torch": torch.__version__,
+            "threads": args.threads,
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+            "cuda": torch.cuda.get_device_name() if args.device.startswith("cuda") else None,
+            "quick": args.quick,
+            "date": time.strftime("%Y-%m-%d"),
+        }
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {"meta": meta, "results": rows, **summary}
+        json_path.write_text(json.dumps(payload, indent=2) + "\n")
+        print(f"-> {json_path}")
+    return 0
+
+
+def _env_part(sizes: list[int], args: argparse.Namespace, min_time: float) -> list[dict]:
     rows = []
     print(f"{'env':<14}{'worlds':>8}{'env-steps/s':>16}{'bare steps/s':>16}{'bare/env':>10}")
     for name, bench in ENV_BENCHES.items():
@@ -65,15 +104,41 @@ def run(args: argparse.Namespace) -> int:
                 f"{name:<14}{size:>8}{r.env_steps_per_s:>16,.0f}"
                 f"{r.bare_steps_per_s:>16,.0f}{r.overhead:>10.2f}"
             )
-    if json_path is not None:
-        meta = {
-            "torch": torch.__version__,
-            "threads": args.threads,
-            "machine": platform.machine(),
-            "processor": platform.processor(),
-            "quick": args.quick,
-        }
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps({"meta": meta, "results": rows}, indent=2) + "\n")
-        print(f"-> {json_path}")
-    return 0
+    print()
+    return rows
+
+
+def _train_part(
+    runs: list[int], args: argparse.Namespace, min_time: float
+) -> tuple[list[dict], dict[str, float]]:
+    dev, n = args.device, args.agents
+    stock = bench_stock(n, device=dev, min_time=min_time)
+    rows = [stock.to_json()]
+    print(
+        f"{'training (N = %d)' % n:<20}{'runs':>6}{'run-steps/s':>14}{'ms/step':>10}"
+        f"{'vs stock':>10}{'floor/sosrl':>13}"
+    )
+    print(
+        f"{'stock TorchRL IQL':<20}{1:>6}{stock.run_steps_per_s:>14,.0f}"
+        f"{stock.ms_per_step:>10.2f}{1.0:>10.1f}{'':>13}"
+    )
+    ratios: dict[int, tuple[float, float]] = {}
+    for r in runs:
+        ours = bench_sosrl(r, n, device=dev, min_time=min_time)
+        floor = bench_floor(r, n, device=dev, min_time=min_time)
+        speedup = ours.run_steps_per_s / stock.run_steps_per_s
+        fraction = floor.ms_per_step / ours.ms_per_step
+        ratios[r] = (speedup, fraction)
+        rows += [ours.to_json(), floor.to_json()]
+        print(
+            f"{'sosrl':<20}{r:>6}{ours.run_steps_per_s:>14,.0f}{ours.ms_per_step:>10.2f}"
+            f"{speedup:>10.1f}{fraction:>13.2f}"
+        )
+        print(f"{'floor':<20}{r:>6}{floor.run_steps_per_s:>14,.0f}{floor.ms_per_step:>10.2f}")
+    at = 100 if 100 in ratios else max(ratios)  # the issue's marks are stated at R = 100
+    summary = {
+        "speedup_vs_stock": ratios[at][0],
+        "fraction_of_floor": ratios[at][1],
+        "summary_runs": at,
+    }
+    return rows, summary

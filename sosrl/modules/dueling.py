@@ -105,7 +105,9 @@ class BatchedDuelingQNet(nn.Module):
                 f"got {tuple(observation.shape)}"
             )
         lead = observation.shape[:-3]
-        x = observation.reshape(-1, r * n, f).transpose(0, 1)  # [R·N, B, F]
+        # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
+        # network-major (as the trainer's replay samples are), this is a view, not a copy.
+        x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(b, x, w)
@@ -113,7 +115,7 @@ class BatchedDuelingQNet(nn.Module):
                 x = torch.relu(x)
         value, advantage = x[..., :1], x[..., 1:]
         q = value + advantage - advantage.mean(dim=-1, keepdim=True)  # [R·N, B, A]
-        return q.transpose(0, 1).reshape(*lead, r, n, self.n_actions)
+        return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
 
     def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
         """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.

@@ -67,4 +67,4 @@ def update_step(
 
 def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
     """Adam over the stacked weights: elementwise, so each network has its own moments."""
-    return torch.optim.Adam(net.parameters(), lr=lr, foreach=True)
+    return torch.optim.Adam(net.parameters(), lr=lr, fused=True)

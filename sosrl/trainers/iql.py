@@ -66,39 +66,23 @@ def train(
         logger: a ``torch.utils.tensorboard.SummaryWriter`` (optional).
     """
     tc = cfg.train
-    runs, agents = tc.runs, cfg.n_agents
+    runs = tc.runs
     learner = build_learner(cfg)
     if resume:
         if run_dir is None:
             raise ValueError("resume needs a run directory")
         load_checkpoint(learner, run_dir / CHECKPOINT)
-    net, log, buffer = learner.net, learner.log, learner.buffer
+    net, log = learner.net, learner.log
     start, start_step, last_print = time.perf_counter(), learner.env_steps, 0.0
     last_loss = last_q = float("nan")
 
     for batch in learner.collector:
         if log.finished.all():  # also true at once when resuming a finished training
             break
-        learner.env_steps += 1
-        step = learner.env_steps
-        buffer.extend(transitions(batch))
-        learner.explore.step(1)
-        just_done = log.record(batch)
-        if just_done.any():
-            snapshot(learner.final, net, just_done)
-
-        if filled_rows(buffer) >= tc.batch_size:
-            sample = sample_for_loss(buffer, runs, agents)
-            losses = update_step(learner.loss, learner.optim, sample, tc.batch_size)
-            if logger is not None and step % tc.log_every == 0:
-                last_loss = float(losses.mean())
-                with torch.no_grad():  # mean Q of the actions taken, after the update
-                    q = net(sample.get(("agents", "observation")))
-                    taken = sample.get(("agents", "action"))[..., None]
-                    last_q = float(q.gather(-1, taken).mean())
-        learner.target.step()  # copies every target_update env steps
-
+        step, sample, losses = iteration(learner, batch, tc.batch_size)
         if logger is not None and step % tc.log_every == 0:
+            if sample is not None:
+                last_loss, last_q = float(losses.mean()), _mean_q(net, sample)
             rate = (step - start_step) * runs / (time.perf_counter() - start)
             _log_scalars(logger, learner, step, last_loss, last_q, rate)
         if run_dir is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
@@ -115,6 +99,25 @@ def train(
     return finish(cfg, learner, run_dir, logger)
 
 
+def iteration(learner: Learner, batch, batch_size: int):
+    """One env step of every run: store it, anneal ε, record episodes, update, copy targets.
+
+    Returns ``(env steps so far, the mini-batch or None, per-network losses or None)``.
+    """
+    learner.env_steps += 1
+    learner.buffer.extend(transitions(batch))
+    learner.explore.step(1)
+    just_done = learner.log.record(batch)
+    if just_done.any():
+        snapshot(learner.final, learner.net, just_done)
+    sample = losses = None
+    if filled_rows(learner.buffer) >= batch_size:
+        sample = sample_for_loss(learner.buffer, learner.net.n_runs, learner.net.n_agents)
+        losses = update_step(learner.loss, learner.optim, sample, batch_size)
+    learner.target.step()  # copies every target_update env steps
+    return learner.env_steps, sample, losses
+
+
 def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger) -> TrainResult:
     """The greedy test of every run's final networks, and the run directory's outputs."""
     env = make_env(
@@ -127,6 +130,13 @@ def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger
 
         write_outputs(result, cfg, logger)
     return result
+
+
+@torch.no_grad()
+def _mean_q(net: BatchedDuelingQNet, sample) -> float:
+    """Mean Q of the actions taken in a mini-batch, after the update."""
+    q = net(sample.get(("agents", "observation")))
+    return float(q.gather(-1, sample.get(("agents", "action"))[..., None]).mean())
 
 
 def _log_scalars(logger, learner: Learner, step: int, loss: float, q: float, rate: float) -> None:

@@ -49,11 +49,32 @@ class PerNetworkSampler(Sampler):
         self.generator.set_state(state_dict["generator"])
 
 
+class NetworkMajorStorage(LazyTensorStorage):
+    """A ``LazyTensorStorage`` ``[rows, K]`` whose reads by ``(rows, columns)`` index tensors
+    use ``index_select`` on the flattened storage: several times faster on a CPU than the
+    advanced indexing of the base class, with the same result."""
+
+    def get(self, index):
+        if (
+            isinstance(index, tuple)
+            and len(index) == 2
+            and all(isinstance(i, torch.Tensor) for i in index)
+            and self.initialized
+        ):
+            rows, cols = index
+            data = self._storage
+            flat = (rows * data.shape[1] + cols).to(data.device)
+            return data.apply(
+                lambda x: x.flatten(0, 1).index_select(0, flat), batch_size=[flat.numel()]
+            )
+        return super().get(index)
+
+
 def make_replay_buffer(
     n_memories: int, buffer_size: int, batch_size: int, generator: torch.Generator, device
 ) -> ReplayBuffer:
     """A buffer of ``n_memories`` FIFO memories of ``buffer_size`` transitions each."""
-    storage = LazyTensorStorage(buffer_size * n_memories, ndim=2, device=device)
+    storage = NetworkMajorStorage(buffer_size * n_memories, ndim=2, device=device)
     sampler = PerNetworkSampler(n_memories, batch_size, generator)
     return ReplayBuffer(storage=storage, sampler=sampler, batch_size=n_memories * batch_size)
 

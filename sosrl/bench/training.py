@@ -1,0 +1,192 @@
+"""Training throughput: sosrl's many-runs trainer against a stock TorchRL loop and the floor.
+
+All three are measured on box-pushing (SPEC §2) with the paper's networks and batch (SPEC §1),
+in "run-steps per second": env steps × runs per second, each run-step including one gradient
+step of each of the run's N agents.
+
+* ``stock``: how a TorchRL user would write IQL for one run today — ``MultiAgentMLP`` without
+  parameter sharing in a ``QValueActor``, ``EGreedyModule``, ``DQNLoss``, a ``Collector`` with one
+  frame per batch, a ``TensorDictReplayBuffer``, one update per env step.
+* ``sosrl``: :func:`sosrl.trainers.iql.iteration` over the trainer's own collector, R runs.
+* ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
+  forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueActor
+from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
+
+from sosrl.envs.box_pushing import BoxPushingEnv
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.trainers.components import make_optimizer
+
+
+@dataclass
+class TrainBenchResult:
+    """One row of the training benchmark."""
+
+    name: str
+    kind: str
+    runs: int
+    agents: int
+    device: str
+    run_steps_per_s: float
+    ms_per_step: float
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _timed(step: Callable[[], None], min_time: float, device: str, warmup: int) -> float:
+    """Seconds per call of ``step`` after ``warmup`` calls, timed for at least ``min_time``."""
+
+    def sync() -> None:
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    for _ in range(warmup):
+        step()
+    sync()
+    n, start = 0, time.perf_counter()
+    while True:
+        step()
+        n += 1
+        if n % 10 == 0:
+            sync()
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                return elapsed / n
+
+
+def _row(name: str, runs: int, agents: int, device: str, seconds: float) -> TrainBenchResult:
+    return TrainBenchResult(name, "train", runs, agents, device, runs / seconds, seconds * 1e3)
+
+
+def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> TrainBenchResult:
+    """A stock TorchRL IQL loop for one run (see the module docstring)."""
+    torch.manual_seed(0)
+    env = BoxPushingEnv(1, agents, device=device, seed=0)
+    obs_dim = env.observation_spec["agents", "observation"].shape[-1]
+    mlp = MultiAgentMLP(
+        n_agent_inputs=obs_dim,
+        n_agent_outputs=6,
+        n_agents=agents,
+        centralized=False,
+        share_params=False,
+        depth=1,
+        num_cells=16,
+        activation_class=torch.nn.ReLU,
+        device=device,
+    )
+    value = TensorDictModule(
+        mlp, in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")]
+    )
+    actor = QValueActor(
+        value,
+        spec=env.full_action_spec.clone(),
+        action_key=("agents", "action"),
+        action_value_key=("agents", "action_value"),
+        chosen_action_value_key=("agents", "chosen_action_value"),
+        action_space="categorical",
+    )
+    explore = EGreedyModule(
+        env.full_action_spec,
+        eps_init=1.0,
+        eps_end=0.005,
+        annealing_num_steps=100_000,
+        action_key=("agents", "action"),
+    )
+    policy = TensorDictSequential(actor, explore)
+    loss = DQNLoss(actor, action_space="categorical", delay_value=True)
+    loss.set_keys(
+        action_value=("agents", "action_value"),
+        action=("agents", "action"),
+        value=("agents", "chosen_action_value"),
+        reward=("agents", "reward"),
+        done=("agents", "done"),
+        terminated=("agents", "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+    target = HardUpdate(loss, value_network_update_interval=199)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(1000, device=device), batch_size=32)
+    collector = Collector(
+        env, policy, frames_per_batch=1, total_frames=-1, auto_register_policy_transforms=False
+    )
+    batches = iter(collector)
+
+    def step() -> None:
+        batch = next(batches).reshape(-1)
+        nxt = batch.get("next")
+        for key in ("done", "terminated"):  # the usual expansion to the agents' reward shape
+            nxt.set(("agents", key), nxt.get(key)[:, None].expand(-1, agents, 1))
+        buffer.extend(batch)
+        explore.step(1)
+        if len(buffer) >= 32:
+            out = loss(buffer.sample())
+            optim.zero_grad()
+            out["loss"].backward()
+            optim.step()
+        target.step()
+
+    seconds = _timed(step, min_time, device, warmup=40)
+    collector.shutdown()
+    return _row("stock_torchrl", 1, agents, device, seconds)
+
+
+def bench_sosrl(
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0
+) -> TrainBenchResult:
+    """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs."""
+    from sosrl.experiment import load_config
+    from sosrl.trainers.iql import iteration
+    from sosrl.trainers.learner import build_learner
+
+    cfg = load_config(
+        "box_pushing", [f"train.runs={runs}", f"n_agents={agents}", f"train.device={device}"]
+    )
+    learner = build_learner(cfg)
+    batches = iter(learner.collector)
+
+    def step() -> None:
+        iteration(learner, next(batches), cfg.train.batch_size)
+
+    seconds = _timed(step, min_time, device, warmup=40)
+    learner.collector.shutdown()
+    return _row("sosrl", runs, agents, device, seconds)
+
+
+def bench_floor(
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, batch: int = 32
+) -> TrainBenchResult:
+    """The bare update arithmetic for R × N networks on ready-made mini-batches."""
+    gen = torch.Generator().manual_seed(0)
+    net = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
+    target = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
+    optim = make_optimizer(net, 1e-3)
+    shape = (batch, runs, agents)
+    obs = torch.rand(*shape, 9, generator=gen).to(device)
+    nxt = torch.rand(*shape, 9, generator=gen).to(device)
+    action = torch.randint(6, shape, generator=gen).to(device)
+    reward = torch.randn(shape, generator=gen).to(device)
+    terminated = (torch.rand(shape, generator=gen) < 0.01).to(device)
+
+    def step() -> None:
+        with torch.no_grad():
+            y = reward + 0.99 * (~terminated) * target(nxt).max(-1).values
+        q = net(obs).gather(-1, action[..., None])[..., 0]
+        loss = ((q - y) ** 2).mean(0).sum()
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+
+    return _row("floor", runs, agents, device, _timed(step, min_time, device, warmup=10))
