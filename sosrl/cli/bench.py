@@ -114,8 +114,9 @@ def _train_part(
     dev, n = args.device, args.agents
     stock = bench_stock(n, device=dev, min_time=min_time)
     rows = [stock.to_json()]
+    title = f"training (N = {n})"
     print(
-        f"{'training (N = %d)' % n:<20}{'runs':>6}{'run-steps/s':>14}{'ms/step':>10}"
+        f"{title:<20}{'runs':>6}{'run-steps/s':>14}{'ms/step':>10}"
         f"{'vs stock':>10}{'floor/sosrl':>13}"
     )
     print(
