@@ -108,14 +108,21 @@ class BatchedDuelingQNet(nn.Module):
         # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
         x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
-        value, advantage = x[..., :1], x[..., 1:]
-        q = value + advantage - advantage.mean(dim=-1, keepdim=True)  # [R·N, B, A]
+        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
+            x = torch.baddbmm(b, x, w).relu_()
+        bias, weight = self._dueling_head()
+        q = torch.baddbmm(bias, x, weight)  # [R·N, B, A]
         return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
+
+    def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the
+        hidden units, so its weights are ``w_V + w_A − mean(w_A)`` (likewise the bias) and one
+        product on the small weight tensors replaces three passes over the activations."""
+        w, b = self.weights[-1], self.biases[-1]
+        wa, ba = w[..., 1:], b[..., 1:]
+        weight = w[..., :1] + wa - wa.mean(dim=-1, keepdim=True)  # [R·N, H, A]
+        bias = b[..., :1] + ba - ba.mean(dim=-1, keepdim=True)  # [R·N, 1, A]
+        return bias, weight
 
     def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
         """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.
