@@ -37,4 +37,6 @@ train:                             # SPEC §1
   double_dqn: false
   device: cpu
   log_every: 500
+  log_per_run: true
+  checkpoint_every: 10000
   out_dir: runs

@@ -240,3 +240,42 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     # Resuming a finished run does nothing; resuming with overrides is refused.
     assert main(["train", "--resume", str(killed)]) == 0
     assert main(["train", "n_agents=3", "--resume", str(killed)]) == 2
+
+
+def test_episode_log_records_budgeted_episodes_and_windows():
+    from tensordict import TensorDict as TD
+
+    from sosrl.trainers.episodes import EpisodeLog
+
+    log = EpisodeLog(2, 2, ("goal",))
+
+    def step(done, reward, outcome, steps):
+        return TD(
+            {
+                "next": {
+                    "agents": {"reward": torch.tensor(reward).reshape(2, 1, 1, 1)},
+                    "done": torch.tensor(done).reshape(2, 1, 1),
+                    "info": {
+                        "reward_goal": torch.tensor(reward).reshape(2, 1),
+                        "step_count": torch.tensor(steps).reshape(2, 1),
+                        "outcome": torch.tensor(outcome).reshape(2, 1),
+                    },
+                }
+            },
+            batch_size=(2, 1),
+        )
+
+    assert not log.record(step([False, False], [1.0, 2.0], [0, 0], [1, 1])).any()
+    log.record(step([True, False], [3.0, 2.0], [1, 0], [2, 2]))  # run 0: return 4, success
+    log.record(step([True, True], [5.0, 1.0], [2, 3], [1, 3]))  # run 0: 5 (coll.), run 1: 5
+    assert log.returns.tolist() == [[4.0, 5.0], [5.0, 0.0]]
+    assert log.outcomes.tolist() == [[1, 2], [3, 0]]
+    assert log.lengths.tolist() == [[2, 1], [3, 0]]
+    assert log.finished.tolist() == [True, False]
+    just = log.record(step([True, True], [7.0, 9.0], [1, 1], [1, 1]))
+    assert just.tolist() == [False, True]  # run 0's third episode is past its budget
+    assert log.returns.tolist() == [[4.0, 5.0], [5.0, 9.0]]
+    w = log.window(torch.tensor([0, 1]))
+    mean, sem, n = w["return"]
+    assert (mean, n) == (6.75, 2) and sem == pytest.approx(abs(4.5 - 9.0) / 2**0.5 / 2**0.5)
+    assert w["success_rate"][0] == pytest.approx(0.75)

@@ -40,6 +40,8 @@ class TrainConfig:
     device: str = "cpu"
     log_every: int = 500
     """Env steps between TensorBoard scalars."""
+    log_per_run: bool = True
+    """Also log each run's episode return (``runs/return/<run>``), not only mean ± SEM."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"

@@ -75,32 +75,39 @@ class EpisodeLog:
         self._terms[done] = 0.0
         return just
 
-    def window(self, since: torch.Tensor) -> dict[str, tuple[float, float, int]]:
-        """Mean ± SEM over runs of each run's episodes recorded since counts ``since`` ``[R]``.
+    def window_per_run(self, since: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Each run's mean of every metric over its episodes recorded since counts ``since``.
 
-        Returns ``{metric: (mean, sem, runs counted)}`` for return, each term, length, success
-        and collision rates; runs with no new episode are left out.
+        Returns ``{metric: [R]}`` (NaN for runs with no new episode) for return, each reward
+        term, length, success and collision rates.
         """
-        out: dict[str, tuple[float, float, int]] = {}
-        has = self.count > since
-        if not has.any():
-            return out
         idx = torch.arange(self.budget)
         mask = (idx >= since[:, None]) & (idx < self.count[:, None])  # [R, E]
-        n = mask.sum(1).clamp_min(1)
-
-        def per_run(values: torch.Tensor) -> torch.Tensor:
-            return (values.float() * mask).sum(1)[has] / n[has]
-
+        n = mask.sum(1)
         series = {
             "return": self.returns,
             "length": self.lengths,
             "success_rate": self.outcomes == Outcome.SUCCESS,
             "collision_rate": self.outcomes == Outcome.COLLISION,
+            **{f"reward_{k}": v for k, v in self.terms.items()},
         }
-        series.update({f"reward_{k}": v for k, v in self.terms.items()})
-        for name, values in series.items():
-            x = per_run(values)
+        empty = torch.full((self.runs,), float("nan"))
+        return {
+            name: torch.where(n > 0, (values.float() * mask).sum(1) / n.clamp_min(1), empty)
+            for name, values in series.items()
+        }
+
+    def window(self, since: torch.Tensor) -> dict[str, tuple[float, float, int]]:
+        """Mean ± SEM over runs of each run's mean since counts ``since`` ``[R]``.
+
+        Returns ``{metric: (mean, sem, runs counted)}``; runs with no new episode are left out
+        (an empty dict when no run has one).
+        """
+        out: dict[str, tuple[float, float, int]] = {}
+        for name, per_run in self.window_per_run(since).items():
+            x = per_run[~per_run.isnan()]
+            if x.numel() == 0:
+                return {}
             sem = float(x.std(unbiased=True) / x.numel() ** 0.5) if x.numel() > 1 else 0.0
             out[name] = (float(x.mean()), sem, int(x.numel()))
         return out

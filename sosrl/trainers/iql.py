@@ -84,7 +84,7 @@ def train(
             if sample is not None:
                 last_loss, last_q = float(losses.mean()), _mean_q(net, sample)
             rate = (step - start_step) * runs / (time.perf_counter() - start)
-            _log_scalars(logger, learner, step, last_loss, last_q, rate)
+            _log_scalars(logger, learner, step, last_loss, last_q, rate, tc.log_per_run)
         if run_dir is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
             save_checkpoint(learner, run_dir / CHECKPOINT)
         if progress and time.perf_counter() - last_print > 1.0:
@@ -139,11 +139,22 @@ def _mean_q(net: BatchedDuelingQNet, sample) -> float:
     return float(q.gather(-1, sample.get(("agents", "action"))[..., None]).mean())
 
 
-def _log_scalars(logger, learner: Learner, step: int, loss: float, q: float, rate: float) -> None:
+def _log_scalars(
+    logger, learner: Learner, step: int, loss: float, q: float, rate: float, per_run_returns: bool
+) -> None:
     """Across-run mean ± SEM of the episodes since the last write, and training scalars."""
-    for name, (mean, sem, _) in learner.log.window(learner.log_since).items():
-        logger.add_scalar(f"episode/{name}", mean, step)
+    per_run = learner.log.window_per_run(learner.log_since)
+    for name, values in per_run.items():
+        x = values[~values.isnan()]
+        if x.numel() == 0:
+            break
+        sem = float(x.std() / x.numel() ** 0.5) if x.numel() > 1 else 0.0
+        logger.add_scalar(f"episode/{name}", float(x.mean()), step)
         logger.add_scalar(f"episode/{name}_sem", sem, step)
+    if per_run_returns:
+        for r, value in enumerate(per_run["return"].tolist()):
+            if value == value:  # not NaN: the run finished an episode in this window
+                logger.add_scalar(f"runs/return/{r:03d}", value, step)
     learner.log_since = learner.log.count.clone()
     logger.add_scalar("train/epsilon", float(learner.explore.eps), step)
     logger.add_scalar("train/loss", loss, step)
