@@ -144,3 +144,33 @@ def test_exploration_anneals_and_explores():
     explore.step(10)
     assert explore.eps.item() == pytest.approx(0.0)
     assert torch.equal(policy(td.clone())["agents", "action"], greedy)
+
+
+def test_fast_relu_has_relu_gradients():
+    from sosrl.modules.dueling import relu
+
+    x = torch.tensor([-2.0, -0.0, 0.0, 1e-9, 3.0], requires_grad=True)
+    y = relu(x)
+    y.backward(torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]))
+    ref = x.detach().clone().requires_grad_(True)
+    torch.relu(ref).backward(torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]))
+    assert torch.equal(y, torch.relu(x.detach()))
+    assert torch.equal(x.grad, ref.grad)
+    with torch.no_grad():
+        assert torch.equal(relu(torch.tensor([-1.0, 2.0])), torch.tensor([0.0, 2.0]))
+
+
+def test_double_dqn_loss_runs():
+    from sosrl.trainers.components import make_loss
+    from sosrl.trainers.config import TrainConfig
+
+    env = BoxPushingEnv(2, 2, seed=0)
+    net = q_net_for_env(env, (16,))
+    loss = make_loss(q_actor(net, env.full_action_spec), TrainConfig(runs=2, double_dqn=True))
+    td = env.rollout(3, q_actor(net, env.full_action_spec))
+    sample = td.transpose(0, 1).contiguous()  # [T, R]: the runs dimension stays second
+    nxt = sample["next"]
+    for key in ("done", "terminated"):
+        nxt[("agents", key)] = nxt[key][:, :, None].expand(-1, -1, 2, 1)
+    out = loss(sample)["loss"]
+    assert out.shape[:3] == (3, 2, 2) and torch.isfinite(out).all()

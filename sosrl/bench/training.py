@@ -160,7 +160,7 @@ def bench_sosrl(
     def step() -> None:
         iteration(learner, next(batches), cfg.train.batch_size)
 
-    seconds = _timed(step, min_time, device, warmup=40)
+    seconds = _timed(step, min_time, device, warmup=100)  # past the first updates' warm-up
     learner.collector.shutdown()
     return _row("sosrl", runs, agents, device, seconds)
 

@@ -20,6 +20,30 @@ import torch
 from torch import nn
 
 
+class _ReLU(torch.autograd.Function):
+    """ReLU whose backward multiplies by ``sign(y)`` (1 where y > 0, else 0).
+
+    The same gradient as ``torch.relu`` (0 at 0), computed with arithmetic instead of the
+    comparison kernel that ``threshold_backward`` uses, which is several times slower on CPUs.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        y = x.clamp_min(0.0)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        (y,) = ctx.saved_tensors
+        return grad * y.sign()
+
+
+def relu(x: torch.Tensor) -> torch.Tensor:
+    """``max(x, 0)``, with a fast backward when gradients are needed."""
+    return _ReLU.apply(x) if x.requires_grad else x.clamp_min_(0.0)
+
+
 class BatchedDuelingQNet(nn.Module):
     """``R × N`` independent dueling Q-networks: ``[..., R, N, F]`` → ``[..., R, N, A]``.
 
@@ -109,7 +133,7 @@ class BatchedDuelingQNet(nn.Module):
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
         x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
         for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
-            x = torch.baddbmm(b, x, w).relu_()
+            x = relu(torch.baddbmm(b, x, w))
         bias, weight = self._dueling_head()
         q = torch.baddbmm(bias, x, weight)  # [R·N, B, A]
         return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE
 from sosrl.trainers.config import TrainConfig
 
 
@@ -19,10 +22,29 @@ def run_seeds(seed: int, runs: int) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
 
 
-def make_loss(actor, cfg: TrainConfig) -> DQNLoss:
+def _max_value(action_value: torch.Tensor) -> torch.Tensor:
+    return action_value.amax(dim=-1, keepdim=True)
+
+
+def loss_value_network(actor: QValueActor, double_dqn: bool) -> TensorDictModuleBase:
+    """The value network ``DQNLoss`` evaluates: the actor's Q-module, then ``max_a Q`` as the
+    chosen value.
+
+    DQN's target needs ``max_a Q_target(s', a)`` and its loss ``Q(s, a)`` at the stored action,
+    never the greedy action itself, so the ``argmax`` of ``QValueModule`` (the costliest step of
+    the actor on a CPU) is left out. Double DQN needs the online greedy action: the full actor.
+    """
+    if double_dqn:
+        return actor
+    q_module = actor[0]  # the TensorDictModule around the Q-network
+    head = TensorDictModule(_max_value, in_keys=[ACTION_VALUE], out_keys=[CHOSEN_ACTION_VALUE])
+    return TensorDictSequential(q_module, head)
+
+
+def make_loss(actor: QValueActor, cfg: TrainConfig) -> DQNLoss:
     """``DQNLoss`` on the multi-agent keys, unreduced, with a TD(0) target (γ from ``cfg``)."""
     loss = DQNLoss(
-        actor,
+        loss_value_network(actor, cfg.double_dqn),
         action_space="categorical",
         loss_function=cfg.loss,
         delay_value=True,
