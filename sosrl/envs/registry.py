@@ -14,15 +14,27 @@ from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
 
 @dataclass(frozen=True)
 class Task:
-    """A task: its env-config dataclass and a factory ``(num_envs, n_agents, config, **kw)``."""
+    """A task: its env-config dataclass, a factory ``(num_envs, n_agents, config, **kw)``, and
+    how one test episode is scored (SPEC §4)."""
 
     name: str
     config_cls: type
     make: Callable[..., EnvBase]
+    score: Callable[[Any], torch.Tensor]
+    """Episode score 0–100 from an :class:`~sosrl.evaluation.play.EpisodeResult` (``[W]``)."""
+    score_name: str
+    transfer_from_successful: bool
+    """Whether transfer tests draw network sets from the runs whose greedy test succeeded."""
+
+
+def _box_pushing_score(result: Any) -> torch.Tensor:
+    return 100.0 * result.success.float()  # SPEC §4: % of successful episodes
 
 
 TASKS: dict[str, Task] = {
-    "box_pushing": Task("box_pushing", BoxPushingConfig, BoxPushingEnv),
+    "box_pushing": Task(
+        "box_pushing", BoxPushingConfig, BoxPushingEnv, _box_pushing_score, "success %", True
+    ),
 }
 
 

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from sosrl.envs.registry import make_env
-from sosrl.evaluation.greedy import GreedyResult, greedy_test
+from sosrl.evaluation.play import GreedyResult, greedy_test
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 from sosrl.trainers.components import update_step

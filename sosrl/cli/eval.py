@@ -1,0 +1,103 @@
+"""``sosrl eval``: greedy and noise-injected transfer tests of a finished training."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from sosrl.config import ConfigError
+from sosrl.evaluation.report_tables import write_table
+from sosrl.evaluation.run_eval import EvalSpec, evaluate_run, read_run, score_name
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
+    p = sub.add_parser(
+        name,
+        help="test a trained run directory (greedy, noise, transfer across team sizes)",
+        description="Greedy score of every run, and noise-injected tests of teams of other "
+        "sizes drawn from the trained networks (SPEC §4). Tables go to RUN_DIR/eval/.",
+    )
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("--noise", default="0.1", help="comma-separated noise levels p (default 0.1)")
+    p.add_argument(
+        "--team-sizes",
+        default="",
+        help="test team sizes, e.g. 1-10 or 2,4,8 (default: the trained size)",
+    )
+    p.add_argument("--sets", type=int, default=50, help="network sets (runs) to test, at most")
+    p.add_argument("--episodes", type=int, default=100, help="test episodes per set")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", help="folder for the tables (default RUN_DIR/eval)")
+
+
+def parse_sizes(text: str) -> tuple[int, ...]:
+    """``"1-3,8"`` → ``(1, 2, 3, 8)``."""
+    sizes: list[int] = []
+    try:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            lo, _, hi = part.partition("-")
+            sizes += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    except ValueError:
+        raise ConfigError("--team-sizes", text, "expected sizes such as 1-10 or 2,4,8") from None
+    return tuple(sizes)
+
+
+def parse_noise(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise ConfigError("--noise", text, "expected comma-separated numbers") from None
+    if not values:
+        raise ConfigError("--noise", text, "give at least one noise level")
+    return values
+
+
+def run(args: argparse.Namespace) -> int:
+    run_dir = Path(args.run_dir)
+    spec = EvalSpec(
+        parse_noise(args.noise),
+        parse_sizes(args.team_sizes),
+        args.sets,
+        args.episodes,
+        args.seed,
+        args.device,
+    )
+    spec.validate()
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError("--device", args.device, "CUDA is not available here")
+    cfg, _, _ = read_run(run_dir)
+    out = Path(args.out) if args.out else run_dir / "eval"
+    if (out / "results.csv").exists():
+        raise ConfigError("--out", str(out), "already holds results.csv; choose another --out")
+    unit = score_name(cfg.task)
+
+    def show(row: dict) -> None:
+        print(
+            f"  #Tr {row['trained']:>3} -> #Ts {row['tested']:>3}  p = {row['noise']:<5} "
+            f"{row['score_mean']:6.1f} ± {row['score_sem']:4.1f} {unit}  "
+            f"({row['sets']} sets × {row['episodes']} episodes)"
+        )
+
+    print(f"evaluating {run_dir} ({cfg.task}, trained with N = {cfg.n_agents})")
+    rows = evaluate_run(run_dir, spec, progress=show)
+    g = rows[0]
+    print(f"  greedy test: {g['score_mean']:.1f} ± {g['score_sem']:.1f} % of {g['sets']} runs")
+    if len(rows) == 1:
+        print("  no run succeeded in its greedy test: no network set to transfer from")
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, _ = write_table(rows, out / "results")
+    _log_to_tensorboard(run_dir, rows)
+    print(f"-> {csv_path} (and .json)")
+    return 0
+
+
+def _log_to_tensorboard(run_dir: Path, rows: list[dict]) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    with SummaryWriter(str(run_dir / "tb")) as writer:
+        for row in rows:
+            tag = "eval/greedy" if row["test"] == "greedy" else f"eval/transfer_p{row['noise']}"
+            writer.add_scalar(tag, row["score_mean"], row["tested"])

@@ -1,0 +1,118 @@
+"""Noise-injected tests across team sizes (SPEC §4, "Scalability / robustness").
+
+Networks trained with ``#Tr`` agents are deployed as teams of ``#Ts`` agents (see
+:mod:`~sosrl.evaluation.deployment`) and tested at a noise level p. For each network set (one
+trained run) ``episodes`` test episodes are played, each with its own draw of the team; all
+episodes of all sets run as one batched env. A set's score is the mean episode score (box-pushing:
+% of successful episodes); the result is the mean ± SEM over sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+
+from sosrl.envs.registry import get_task, make_env
+from sosrl.evaluation.deployment import draw_teams
+from sosrl.evaluation.play import play
+from sosrl.modules.dueling import BatchedDuelingQNet
+
+MAX_DEPLOYED_PARAMETERS = 64_000_000
+"""Copied weights per batch of worlds; more sets are split into several batches."""
+
+
+@dataclass
+class TransferResult:
+    """Scores of one (#Tr, #Ts, p) setting."""
+
+    task: str
+    trained: int
+    tested: int
+    noise: float
+    episodes: int
+    runs: list[int]
+    """The network sets: indices of the trained runs used."""
+    set_scores: list[float]
+    """Mean episode score of each set, 0–100."""
+
+    @property
+    def mean(self) -> float:
+        return float(torch.tensor(self.set_scores).mean()) if self.set_scores else float("nan")
+
+    @property
+    def sem(self) -> float:
+        x = torch.tensor(self.set_scores)
+        return float(x.std() / len(x) ** 0.5) if len(x) > 1 else 0.0
+
+    def row(self) -> dict[str, Any]:
+        """A table row: the setting, mean, SEM and counts."""
+        d = asdict(self)
+        d.pop("set_scores")
+        d["runs"] = " ".join(map(str, self.runs))
+        return {**d, "sets": len(self.runs), "score_mean": self.mean, "score_sem": self.sem}
+
+
+def network_sets(
+    task: str, greedy_success: torch.Tensor, limit: int, generator: torch.Generator
+) -> list[int]:
+    """The runs whose networks are tested: box-pushing draws up to ``limit`` of the runs whose
+    greedy test succeeded, self-assembly takes every run (up to ``limit``)."""
+    runs = torch.arange(len(greedy_success))
+    if get_task(task).transfer_from_successful:
+        runs = runs[greedy_success.bool()]
+    if len(runs) > limit:
+        runs = runs[torch.randperm(len(runs), generator=generator)[:limit]].sort().values
+    return runs.tolist()
+
+
+@torch.no_grad()
+def transfer_test(
+    task: str,
+    env_config: Any,
+    networks: BatchedDuelingQNet,
+    runs: Sequence[int],
+    n_test: int,
+    episodes: int,
+    noise: float,
+    max_steps: int,
+    seed: int = 0,
+    device: str = "cpu",
+) -> TransferResult:
+    """Test teams of ``n_test`` agents drawn from the networks of ``runs`` (SPEC §4).
+
+    Args:
+        networks: trained networks, ``R × #Tr`` (the run directory's ``networks.pt``).
+        runs: which runs' network sets to test.
+        n_test: #Ts, agents per test team.
+        episodes: test episodes per set; each draws its own team.
+        noise: p, the probability of a random action per agent and step.
+    """
+    if episodes < 1 or n_test < 1:
+        raise ValueError(f"episodes and n_test must be >= 1, got {episodes}, {n_test}")
+    gen = torch.Generator().manual_seed(seed)
+    trained = networks.n_agents
+    per_world = n_test * sum(p[0].numel() for p in networks.parameters()) // networks.n_networks
+    sets_per_batch = max(1, MAX_DEPLOYED_PARAMETERS // (per_world * episodes))
+    score = get_task(task).score
+    scores: list[float] = []
+    for start in range(0, len(runs), sets_per_batch):
+        chunk = torch.tensor(list(runs[start : start + sets_per_batch]))
+        worlds = len(chunk) * episodes
+        local = draw_teams(trained, n_test, worlds, gen)  # [W, #Ts] within a set
+        run_of_world = chunk.repeat_interleave(episodes)[:, None]
+        team = networks.select(run_of_world * trained + local)
+        env = make_env(
+            task,
+            worlds,
+            n_test,
+            env_config,
+            device=device,
+            seed=int(torch.randint(2**31, (1,), generator=gen)),
+        )
+        result = play(env, team.to(device), max_steps, noise, gen)
+        per_episode = score(result).reshape(len(chunk), episodes)
+        scores += per_episode.mean(dim=1).tolist()
+    return TransferResult(task, trained, n_test, float(noise), episodes, list(runs), scores)

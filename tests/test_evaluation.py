@@ -1,0 +1,144 @@
+"""Evaluation (SPEC §4): deployment rule, noise, scores, determinism, sosrl eval."""
+
+import json
+
+import pytest
+import torch
+from tests_helpers import EASY_LAYOUT
+
+from sosrl.cli import main
+from sosrl.envs import BoxPushingEnv, Outcome
+from sosrl.evaluation import draw_teams, play
+from sosrl.evaluation.play import EpisodeResult, noisy_actions
+from sosrl.evaluation.run_eval import greedy_row
+from sosrl.evaluation.transfer import TransferResult, network_sets, transfer_test
+from sosrl.experiment import load_config
+from sosrl.modules import BatchedDuelingQNet
+
+
+def gen(seed=0):
+    return torch.Generator().manual_seed(seed)
+
+
+def test_larger_test_teams_use_every_trained_network():
+    teams = draw_teams(3, 7, 500, gen())
+    assert teams.shape == (500, 7) and teams.min() >= 0 and teams.max() < 3
+    for team in teams:
+        assert set(team.tolist()) == {0, 1, 2}
+    # The extra copies are drawn at random: their counts vary.
+    counts = torch.stack([(teams == k).sum(1) for k in range(3)], 1)
+    assert len({tuple(c) for c in counts.tolist()}) > 3
+
+
+def test_smaller_test_teams_have_no_duplicates():
+    teams = draw_teams(8, 3, 500, gen())
+    for team in teams:
+        assert len(set(team.tolist())) == 3
+    assert set(teams.flatten().tolist()) == set(range(8))  # every network gets picked sometimes
+
+
+def test_the_draw_changes_between_episodes_and_is_seeded():
+    a, b = draw_teams(5, 5, 200, gen(1)), draw_teams(5, 5, 200, gen(1))
+    assert torch.equal(a, b)
+    assert len({tuple(t) for t in a.tolist()}) > 50  # shuffled anew for each world (episode)
+
+
+def test_noise_level_is_measured_empirically():
+    greedy = torch.zeros(200_000, dtype=torch.long)
+    for p in (0.0, 0.1, 0.5):
+        out = noisy_actions(greedy, p, 6, gen())
+        changed = (out != greedy).double().mean().item()
+        assert changed == pytest.approx(p * 5 / 6, abs=0.005)  # a random action may be greedy
+    out = noisy_actions(greedy, 1.0, 6, gen())
+    assert torch.bincount(out, minlength=6).min() > 30_000  # uniform over the six pushes
+
+
+def test_scores_on_hand_made_outcomes():
+    from sosrl.envs.registry import get_task
+
+    result = EpisodeResult(
+        outcome=torch.tensor(
+            [Outcome.SUCCESS, Outcome.COLLISION, Outcome.SUCCESS, Outcome.TIME_LIMIT]
+        ),
+        returns=torch.zeros(4),
+        goal_reward=torch.zeros(4),
+        length=torch.ones(4, dtype=torch.long),
+        poses=torch.zeros(4, 2, 3),
+    )
+    assert get_task("box_pushing").score(result).tolist() == [100.0, 0.0, 100.0, 0.0]
+    t = TransferResult("box_pushing", 4, 6, 0.1, 100, [0, 3, 5], [50.0, 70.0, 90.0])
+    assert t.mean == pytest.approx(70.0) and t.sem == pytest.approx(20.0 / 3**0.5)
+    row = t.row()
+    assert row["sets"] == 3 and row["runs"] == "0 3 5" and row["score_mean"] == pytest.approx(70)
+    cfg = load_config("box_pushing", ["n_agents=3", "train.runs=4"])
+    g = greedy_row(cfg, {"greedy": {"outcome": [1, 2, 1, 1]}})
+    assert g["score_mean"] == pytest.approx(75.0) and g["sets"] == 4
+    assert g["score_sem"] == pytest.approx(50.0 / 2)
+
+
+def test_network_sets_come_from_successful_runs():
+    success = torch.tensor([True, False, True, True, False])
+    assert network_sets("box_pushing", success, 50, gen()) == [0, 2, 3]
+    picked = network_sets("box_pushing", success, 2, gen())
+    assert len(picked) == 2 and set(picked) <= {0, 2, 3}
+
+
+def test_greedy_and_noisy_play_are_deterministic():
+    net = BatchedDuelingQNet(6, 3, 9, (16,), seeds=range(6))
+    runs = []
+    for _ in range(2):
+        env = BoxPushingEnv(6, 3, seed=0)
+        greedy = play(env, net, 100)
+        noisy = play(BoxPushingEnv(6, 3, seed=0), net, 100, noise=0.2, generator=gen(4))
+        runs.append((greedy, noisy))
+    (g1, n1), (g2, n2) = runs
+    assert torch.equal(g1.poses, g2.poses) and torch.equal(g1.outcome, g2.outcome)
+    assert torch.equal(n1.poses, n2.poses)
+    assert not torch.equal(g1.poses, n1.poses)
+    with pytest.raises(ValueError, match="generator"):
+        play(BoxPushingEnv(6, 3), net, 10, noise=0.1)
+
+
+def test_transfer_is_batched_and_seeded():
+    net = BatchedDuelingQNet(3, 2, 9, (16,), seeds=range(3))
+    cfg = load_config("box_pushing").env
+    a = transfer_test("box_pushing", cfg, net, [0, 2], 4, 5, 0.1, 50, seed=3)
+    b = transfer_test("box_pushing", cfg, net, [0, 2], 4, 5, 0.1, 50, seed=3)
+    assert a.set_scores == b.set_scores and len(a.set_scores) == 2
+    assert (a.trained, a.tested, a.episodes) == (2, 4, 5)
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    argv = [
+        "train",
+        *EASY_LAYOUT,
+        "train.runs=4",
+        "train.episodes=120",
+        f"train.out_dir={out}",
+        "train.name=r",
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    return out / "r"
+
+
+def test_sosrl_eval_writes_tables(trained_run, capsys):
+    argv = ["eval", str(trained_run), "--team-sizes", "1-3", "--noise", "0,0.2", "--episodes", "10"]
+    assert main(argv) == 0
+    rows = json.loads((trained_run / "eval" / "results.json").read_text())
+    assert rows[0]["test"] == "greedy"
+    transfer = [(r["tested"], r["noise"]) for r in rows[1:]]
+    assert rows[0]["score_mean"] > 0  # the easy layout is learned: there are sets to transfer
+    assert transfer == [(1, 0.0), (2, 0.0), (3, 0.0), (1, 0.2), (2, 0.2), (3, 0.2)]
+    for r in rows[1:]:
+        assert 0 <= r["score_mean"] <= 100 and r["episodes"] == 10 and r["sets"] >= 1
+    header = (trained_run / "eval" / "results.csv").read_text().splitlines()[0]
+    assert "score_mean" in header and "score_sem" in header and "sets" in header
+    assert "greedy test" in capsys.readouterr().out
+    # Results are never overwritten; bad arguments are named.
+    assert main(["eval", str(trained_run)]) == 2
+    assert main(["eval", str(trained_run), "--noise", "2", "--out", "x"]) == 2
+    assert main(["eval", str(trained_run), "--team-sizes", "a-b", "--out", "x"]) == 2
+    assert main(["eval", str(trained_run.parent / "missing")]) == 2
