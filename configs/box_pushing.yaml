@@ -39,4 +39,9 @@ train:                             # SPEC §1
   log_every: 500
   log_per_run: true
   checkpoint_every: 10000
+  eval_every: 0                    # evaluation hooks off
+  eval_team_sizes: []
+  eval_noise: 0.1
+  eval_sets: 10
+  eval_episodes: 20
   out_dir: runs

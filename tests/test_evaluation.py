@@ -142,3 +142,35 @@ def test_sosrl_eval_writes_tables(trained_run, capsys):
     assert main(["eval", str(trained_run), "--noise", "2", "--out", "x"]) == 2
     assert main(["eval", str(trained_run), "--team-sizes", "a-b", "--out", "x"]) == 2
     assert main(["eval", str(trained_run.parent / "missing")]) == 2
+
+
+def test_evaluation_hooks_watch_training_without_changing_it():
+    from sosrl.trainers.iql import train
+
+    base = [*EASY_LAYOUT, "train.runs=3", "train.episodes=40"]
+    plain = train(load_config("box_pushing", base))
+    calls = []
+
+    def custom(ctx):
+        calls.append((ctx.episodes, ctx.final, ctx.networks.n_runs))
+        return {"custom/episodes": float(ctx.episodes)}
+
+    cfg = load_config(
+        "box_pushing",
+        [*base, "train.eval_every=15", "train.eval_team_sizes=[1, 3]", "train.eval_episodes=4"],
+    )
+    watched = train(cfg, hooks=[custom])
+    assert torch.equal(plain.episodes.returns, watched.episodes.returns)
+    for p, q in zip(plain.networks.parameters(), watched.networks.parameters(), strict=True):
+        assert torch.equal(p, q)
+    assert [c[0] for c in calls] == [15, 30, 40] and [c[1] for c in calls] == [False, False, True]
+    last = watched.evaluations[-1]
+    assert set(last) >= {
+        "env_steps",
+        "eval/greedy_score",
+        "eval/transfer_p0.1/ts01",
+        "eval/transfer_p0.1/ts03",
+        "custom/episodes",
+    }
+    # The last evaluation is of the final networks: its greedy score is the run's greedy test.
+    assert last["eval/greedy_score"] == pytest.approx(100.0 * watched.greedy.success.float().mean())

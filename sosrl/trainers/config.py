@@ -42,6 +42,13 @@ class TrainConfig:
     """Env steps between TensorBoard scalars."""
     log_per_run: bool = True
     """Also log each run's episode return (``runs/return/<run>``), not only mean ± SEM."""
+    eval_every: int = 0
+    """Episodes (of the slowest run) between evaluation hooks; 0 turns them off (the default)."""
+    eval_team_sizes: tuple[int, ...] = ()
+    """Test team sizes of the stock transfer hook (none: greedy score only)."""
+    eval_noise: float = 0.1
+    eval_sets: int = 10
+    eval_episodes: int = 20
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"

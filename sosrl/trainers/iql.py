@@ -14,13 +14,15 @@ weights elementwise, and ``HardUpdate`` copies every network into its target eve
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
 
 from sosrl.envs.registry import make_env
+from sosrl.evaluation.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.evaluation.play import GreedyResult, greedy_test
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
@@ -45,6 +47,8 @@ class TrainResult:
     episodes: EpisodeLog
     greedy: GreedyResult
     env_steps: int
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+    """What the evaluation hooks returned, in order (the last on the final networks)."""
 
 
 def train(
@@ -54,6 +58,7 @@ def train(
     resume: bool = False,
     progress: bool = False,
     logger=None,
+    hooks: Sequence[EvalHook] = (),
 ) -> TrainResult:
     """Train ``cfg.train.runs`` independent runs of ``cfg.n_agents`` agents on ``cfg.task``.
 
@@ -64,8 +69,11 @@ def train(
         resume: continue from ``run_dir/checkpoint.pt``.
         progress: print a progress line with ETA on the terminal.
         logger: a ``torch.utils.tensorboard.SummaryWriter`` (optional).
+        hooks: evaluation hooks (see :mod:`~sosrl.evaluation.hooks`), called with the stock
+            ones that ``train.eval_every`` asks for.
     """
     tc = cfg.train
+    hooks = [*stock_hooks(cfg), *hooks]
     runs = tc.runs
     learner = build_learner(cfg)
     if resume:
@@ -75,11 +83,18 @@ def train(
     net, log = learner.net, learner.log
     start, start_step, last_print = time.perf_counter(), learner.env_steps, 0.0
     last_loss = last_q = float("nan")
+    history: list[dict[str, float]] = []
+    every = tc.eval_every or 1
+    next_eval = (int(log.count.min()) // every + 1) * every  # the next multiple of eval_every
 
     for batch in learner.collector:
         if log.finished.all():  # also true at once when resuming a finished training
             break
         step, sample, losses = iteration(learner, batch, tc.batch_size)
+        if hooks and tc.eval_every and int(log.count.min()) >= next_eval:
+            ctx = HookContext(cfg, net, step, int(log.count.min()), final=False)
+            history.append({"env_steps": step, **run_hooks(hooks, ctx, logger)})
+            next_eval += tc.eval_every
         if logger is not None and step % tc.log_every == 0:
             if sample is not None:
                 last_loss, last_q = float(losses.mean()), _mean_q(net, sample)
@@ -96,7 +111,12 @@ def train(
     if run_dir is not None:
         save_checkpoint(learner, run_dir / CHECKPOINT)
     learner.collector.shutdown()
-    return finish(cfg, learner, run_dir, logger)
+    if hooks:
+        ctx = HookContext(cfg, learner.final, learner.env_steps, log.budget, final=True)
+        history.append({"env_steps": learner.env_steps, **run_hooks(hooks, ctx, logger)})
+    result = finish(cfg, learner, run_dir, logger)
+    result.evaluations = history
+    return result
 
 
 def iteration(learner: Learner, batch, batch_size: int):

@@ -1,0 +1,131 @@
+"""Evaluation hooks: tests the trainer runs on the current networks while it trains.
+
+A hook is any callable taking a :class:`HookContext` and returning ``{tag: value}``; the trainer
+calls its hooks every ``train.eval_every`` episodes (counted by the slowest run) and once at the
+end on the final networks, and logs what they return to TensorBoard. The stock hooks compute the
+greedy score (SPEC §4 quality of knowledge) and noise-injected transfer scores for chosen team
+sizes, so a user watches knowledge quality and transferability evolve. Hooks draw only on their
+own generators: turning them on does not change the training.
+
+Example:
+    >>> def mean_first_weight(ctx):
+    ...     return {"custom/w0": float(ctx.networks.weights[0].mean())}
+    >>> result = train(cfg, hooks=[mean_first_weight])  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+from sosrl.envs.registry import get_task, make_env
+from sosrl.evaluation.play import greedy_test
+from sosrl.evaluation.transfer import network_sets, transfer_test
+from sosrl.modules.dueling import BatchedDuelingQNet
+
+if TYPE_CHECKING:
+    from sosrl.experiment import ExperimentConfig
+
+
+@dataclass
+class HookContext:
+    """What a hook sees."""
+
+    cfg: ExperimentConfig
+    networks: BatchedDuelingQNet
+    """The networks to test, ``R × N``: the online ones during training, the final at the end."""
+    env_steps: int
+    episodes: int
+    """Episodes completed by every run."""
+    final: bool
+
+
+EvalHook = Callable[[HookContext], dict[str, float]]
+
+
+class GreedyScoreHook:
+    """The greedy test of every run: % of runs that succeed (box-pushing's score)."""
+
+    def __init__(self, seed: int = 0):
+        self.seed = seed
+
+    def __call__(self, ctx: HookContext) -> dict[str, float]:
+        cfg = ctx.cfg
+        env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, seed=self.seed)
+        result = greedy_test(env, ctx.networks.to("cpu"), cfg.env.max_steps)
+        self.last_success = result.success
+        return {"eval/greedy_score": float(get_task(cfg.task).score(result).mean())}
+
+
+class TransferHook:
+    """Noise-injected transfer scores for ``team_sizes`` (SPEC §4) from the current networks.
+
+    Box-pushing takes its network sets from the runs whose greedy test succeeds now (computed
+    here), up to ``sets``; ``episodes`` test episodes per set.
+    """
+
+    def __init__(
+        self,
+        team_sizes: Sequence[int],
+        noise: float = 0.1,
+        sets: int = 10,
+        episodes: int = 20,
+        seed: int = 0,
+    ):
+        self.team_sizes, self.noise = tuple(team_sizes), noise
+        self.sets, self.episodes, self.seed = sets, episodes, seed
+
+    def __call__(self, ctx: HookContext) -> dict[str, float]:
+        cfg = ctx.cfg
+        nets = ctx.networks.to("cpu")
+        env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, seed=self.seed)
+        success = greedy_test(env, nets, cfg.env.max_steps).success
+        runs = network_sets(cfg.task, success, self.sets, torch.Generator().manual_seed(self.seed))
+        out: dict[str, float] = {}
+        for n in self.team_sizes:
+            tag = f"eval/transfer_p{self.noise:g}/ts{n:02d}"
+            if not runs:
+                out[tag] = 0.0  # no network set qualifies yet
+                continue
+            r = transfer_test(
+                cfg.task,
+                cfg.env,
+                nets,
+                runs,
+                n,
+                self.episodes,
+                self.noise,
+                cfg.env.max_steps,
+                seed=self.seed,
+            )
+            out[tag] = r.mean
+        return out
+
+
+def stock_hooks(cfg: ExperimentConfig) -> list[EvalHook]:
+    """The hooks ``train.eval_*`` asks for (none when ``train.eval_every`` is 0)."""
+    tc = cfg.train
+    if not tc.eval_every:
+        return []
+    hooks: list[EvalHook] = [GreedyScoreHook(seed=cfg.seed)]
+    if tc.eval_team_sizes:
+        hooks.append(
+            TransferHook(
+                tc.eval_team_sizes, tc.eval_noise, tc.eval_sets, tc.eval_episodes, seed=cfg.seed
+            )
+        )
+    return hooks
+
+
+def run_hooks(hooks: Sequence[EvalHook], ctx: HookContext, logger: Any = None) -> dict[str, float]:
+    """Call every hook and log what they return at ``ctx.env_steps``."""
+    values: dict[str, float] = {}
+    for hook in hooks:
+        values.update(hook(ctx))
+    if logger is not None:
+        for tag, value in values.items():
+            logger.add_scalar(tag, value, ctx.env_steps)
+    return values
