@@ -97,6 +97,14 @@ def _convert(tp: Any, value: Any, field: str) -> Any:
         if not isinstance(value, str):
             raise ConfigError(field, value, "expected a string")
         return value
+    if origin is dict:
+        key_type, value_type = get_args(tp) or (str, Any)
+        if not isinstance(value, Mapping):
+            raise ConfigError(field, value, "expected a mapping")
+        return {
+            _convert(key_type, k, f"{field}[{k!r}]"): _convert(value_type, v, f"{field}.{k}")
+            for k, v in value.items()
+        }
     if origin is tuple:
         args = get_args(tp)
         if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
@@ -144,9 +152,11 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, prefix: str = "") ->
 
 
 def to_dict(obj: Any) -> Any:
-    """Turn a config (nested dataclasses and tuples) into plain YAML-able data."""
+    """Turn a config (nested dataclasses, tuples, mappings) into plain YAML-able data."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {k: to_dict(v) for k, v in obj.items()}
     if isinstance(obj, (tuple, list)):
         return [to_dict(v) for v in obj]
     return obj

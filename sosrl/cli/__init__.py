@@ -7,10 +7,17 @@ import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
-from sosrl.cli import bench, eval, render, train
+from sosrl.cli import bench, eval, render, report, study, train
 from sosrl.config import ConfigError
 
-COMMANDS = {"train": train, "eval": eval, "render": render, "bench": bench}
+COMMANDS = {
+    "train": train,
+    "eval": eval,
+    "study": study,
+    "report": report,
+    "render": render,
+    "bench": bench,
+}
 
 
 def parser() -> argparse.ArgumentParser:

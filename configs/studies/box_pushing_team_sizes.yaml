@@ -1,0 +1,30 @@
+# Box-pushing, team sizes 1-10: learning stability, quality of knowledge, the "magic" team size,
+# and transfer of every trained size to every test size at 10 % noise (SPEC §4).
+name: box_pushing_team_sizes
+base: box_pushing
+grid:
+  n_agents: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+eval:
+  noise: [0.1]
+  team_sizes: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+  sets: 50
+  episodes: 100
+scales:
+  quick:            # three cells that finish on 2 cores in about ten minutes
+    grid:
+      n_agents: [2, 4, 6]
+    overrides:
+      env.max_steps: 150
+      train.runs: 8
+      train.episodes: 200
+      train.eps_end: 0.05
+      train.eps_steps: 15000
+    eval:
+      noise: [0.1]
+      team_sizes: [1, 2, 3, 4, 5, 6, 7, 8]
+      sets: 8
+      episodes: 30
+  paper:
+    overrides:
+      train.runs: 100
+      train.episodes: 16000

@@ -1,0 +1,24 @@
+"""``sosrl report``: figures, tables and report.md of a study directory."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sosrl.studies.report import make_report
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
+    p = sub.add_parser(
+        name,
+        help="draw a study's figures and write its report",
+        description="The paper's figure types as PNG, tables (CSV, JSON), the magic team size "
+        "with a bootstrap interval, and report.md, into STUDY_DIR/report.",
+    )
+    p.add_argument("study_dir", metavar="STUDY_DIR")
+
+
+def run(args: argparse.Namespace) -> int:
+    out = make_report(Path(args.study_dir))
+    print(f"report: {out / 'report.md'}")
+    return 0

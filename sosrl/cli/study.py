@@ -1,0 +1,48 @@
+"""``sosrl study``: train and evaluate every cell of a grid (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from sosrl.config import ConfigError
+from sosrl.studies.config import load_study
+from sosrl.studies.runner import LocalBackend, run_study
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
+    p = sub.add_parser(
+        name,
+        help="run a study: a grid of trainings, each followed by its evaluation",
+        description="Train and evaluate every cell of a study (a grid over team size, W_f or "
+        "any config key, R seeds per cell). A re-run skips finished cells and resumes "
+        "interrupted ones. Presets: configs/studies/.",
+    )
+    p.add_argument("study", metavar="STUDY", help="study YAML or preset name")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="applied to every cell")
+    p.add_argument("--scale", default="quick", choices=("quick", "paper"))
+    p.add_argument("--out", default="studies", help="parent folder of the study directory")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    for item in args.overrides:
+        if "=" not in item:
+            raise ConfigError(item, item, "expected key=value overrides after the study")
+    if args.threads < 1:
+        raise ConfigError("--threads", args.threads, "must be an integer >= 1")
+    study = load_study(args.study)
+    torch.set_num_threads(args.threads)
+    study_dir = run_study(
+        study,
+        args.scale,
+        list(args.overrides),
+        Path(args.out),
+        LocalBackend(),
+        progress=not args.no_progress,
+    )
+    print(f"study done: {study_dir}  (next: sosrl report {study_dir})")
+    return 0

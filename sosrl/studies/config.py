@@ -1,0 +1,156 @@
+"""The schema of a study: a grid of configs, R seeds per cell, and how each cell is evaluated.
+
+A study YAML names a ``base`` config (preset or file), a ``grid`` of dotted keys and their values
+(the cells are the grid's cartesian product), ``overrides`` for every cell, one override set per
+``scale`` (``quick``: a few cells and runs that finish on 2 cores; ``paper``: the paper's runs and
+episodes), and the ``eval`` to run after each cell's training (SPEC §4–5).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any
+
+from sosrl.config import ConfigError, apply_overrides, check, from_dict, load_yaml
+from sosrl.experiment import ExperimentConfig, build, read_source
+
+
+@dataclass(frozen=True)
+class StudyEval:
+    """Tests of every cell after training."""
+
+    noise: tuple[float, ...] = (0.1,)
+    team_sizes: tuple[int, ...] = ()
+    """Test team sizes #Ts (empty: each cell's trained size only)."""
+    sets: int = 50
+    episodes: int = 100
+
+    def validate(self, prefix: str = "") -> None:
+        p = f"{prefix}." if prefix else ""
+        check(
+            len(self.noise) >= 1 and all(0 <= x <= 1 for x in self.noise),
+            f"{p}noise",
+            self.noise,
+            "needs noise levels in [0, 1]",
+        )
+        check(
+            all(n >= 1 for n in self.team_sizes),
+            f"{p}team_sizes",
+            self.team_sizes,
+            "team sizes must be >= 1",
+        )
+        check(self.sets >= 1, f"{p}sets", self.sets, "must be >= 1")
+        check(self.episodes >= 1, f"{p}episodes", self.episodes, "must be >= 1")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How a scale changes the study: grid values, config overrides, evaluation."""
+
+    grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
+    """Replaces the values of these grid keys (e.g. fewer team sizes for ``quick``)."""
+    overrides: dict[str, Any] = field(default_factory=dict)
+    eval: StudyEval | None = None
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A grid over configs with R seeds per cell (``train.runs``)."""
+
+    name: str
+    base: str = "box_pushing"
+    grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
+    overrides: dict[str, Any] = field(default_factory=dict)
+    scales: dict[str, Scale] = field(default_factory=dict)
+    eval: StudyEval = field(default_factory=StudyEval)
+
+    def validate(self, prefix: str = "") -> None:
+        check(
+            bool(self.name) and "/" not in self.name,
+            "name",
+            self.name,
+            "must be a plain, non-empty folder name",
+        )
+        check(bool(self.grid), "grid", self.grid, "needs at least one key with values")
+        for key, values in self.grid.items():
+            check(len(values) >= 1, f"grid.{key}", values, "needs at least one value")
+            check(
+                len(set(map(repr, values))) == len(values),
+                f"grid.{key}",
+                values,
+                "values must differ",
+            )
+        for name, scale in self.scales.items():
+            check(
+                name in ("quick", "paper"), f"scales.{name}", name, "scales are 'quick' and 'paper'"
+            )
+            for key in scale.grid:
+                check(
+                    key in self.grid,
+                    f"scales.{name}.grid.{key}",
+                    key,
+                    f"is not a key of grid ({sorted(self.grid)})",
+                )
+
+    def at(self, scale: str) -> tuple[dict[str, tuple[Any, ...]], dict[str, Any], StudyEval]:
+        """Grid, overrides and evaluation of this study at ``scale``."""
+        s = self.scales.get(scale, Scale())
+        grid = {**self.grid, **s.grid}
+        return grid, {**self.overrides, **s.overrides}, s.eval or self.eval
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One point of the grid: its id, its grid values and its full config."""
+
+    id: str
+    values: dict[str, Any]
+    config: ExperimentConfig
+
+
+def load_study(path: str) -> StudyConfig:
+    """Read and check a study YAML (a path, or a name under ``configs/studies``)."""
+    from pathlib import Path
+
+    from sosrl.experiment import preset_dir
+
+    p = Path(path)
+    if not p.suffix:
+        p = preset_dir() / "studies" / f"{path}.yaml"
+    if not p.is_file():
+        raise ConfigError("study", path, "no such study file or preset")
+    return from_dict(StudyConfig, load_yaml(p))
+
+
+def _dotted(values: dict[str, Any]) -> list[str]:
+    import yaml
+
+    return [
+        f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
+        for k, v in values.items()
+    ]
+
+
+def cell_id(values: dict[str, Any]) -> str:
+    """A folder name for a cell, e.g. ``n_agents=3,env.w_f=10``."""
+    return ",".join(f"{k}={v}" for k, v in values.items()).replace("/", "_").replace(" ", "")
+
+
+def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
+    """Every cell's resolved config; any invalid value fails here, naming the cell."""
+    if scale not in ("quick", "paper"):
+        raise ConfigError("--scale", scale, "must be quick or paper")
+    grid, common, _ = study.at(scale)
+    base = read_source(study.base)
+    cells = []
+    keys = list(grid)
+    for combo in itertools.product(*(grid[k] for k in keys)):
+        values = dict(zip(keys, combo, strict=True))
+        try:
+            cfg = build(apply_overrides(base, [*_dotted(common), *_dotted(values), *overrides]))
+        except ConfigError as err:
+            reason = str(err).split(": ", 1)[-1].rsplit(" (got", 1)[0]
+            raise ConfigError(f"cell {cell_id(values)}: {err.field}", err.value, reason) from None
+        cells.append(Cell(cell_id(values), values, cfg))
+    return cells

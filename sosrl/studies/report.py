@@ -1,0 +1,371 @@
+"""A study's report: the paper's figure types as PNG, tables, the magic team size, report.md.
+
+Figures (SPEC §5), each drawn when the study's grid allows it:
+
+* ``learning_curves.png`` — per-episode return, mean ± SEM band over runs, one line per cell;
+* ``quality_vs_team_size.png`` — greedy score (quality of knowledge) against team size, one line
+  per value of the other grid keys (for a ``env.w_f`` grid this is the W_f sensitivity figure);
+* ``w_f_sensitivity.png`` — greedy score against W_f, one line per team size;
+* ``transfer_curves.png`` — transfer score against #Ts, one line per #Tr, at the first noise level;
+* ``transfer_heatmap.png`` — the #Tr × #Ts matrix of transfer scores;
+* ``trajectory.png`` — the motion trace of a successful greedy episode (best cell).
+
+The magic team size is the size with the best greedy score; its uncertainty comes from a
+bootstrap over runs (runs resampled with replacement within every cell, the argmax taken again).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sosrl.config import ConfigError
+from sosrl.evaluation.report_tables import write_table
+from sosrl.experiment import load_config
+
+
+@dataclass
+class CellData:
+    """What the report reads from one finished cell."""
+
+    id: str
+    values: dict[str, Any]
+    n_agents: int
+    returns: np.ndarray
+    """``[runs, episodes]``."""
+    greedy_success: np.ndarray
+    """``[runs]`` bool."""
+    rows: list[dict]
+    """The cell's evaluation table."""
+    run_dir: Path
+
+
+def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
+    """The study record and every finished cell, in grid order."""
+    import yaml
+
+    marker = study_dir / "study.yaml"
+    if not marker.is_file():
+        raise ConfigError("STUDY_DIR", str(study_dir), "no study.yaml: not a study directory")
+    record = yaml.safe_load(marker.read_text())
+    cells = []
+    for run_dir in sorted((study_dir / "cells").glob("*"), key=lambda p: _sort_key(p.name)):
+        if not (run_dir / "eval" / "results.json").is_file():
+            continue  # not finished
+        cfg = load_config(str(run_dir / "config.yaml"))
+        summary = json.loads((run_dir / "summary.json").read_text())
+        rows = json.loads((run_dir / "eval" / "results.json").read_text())
+        cells.append(
+            CellData(
+                id=run_dir.name,
+                values=_values(run_dir.name),
+                n_agents=cfg.n_agents,
+                returns=np.load(run_dir / "episodes.npz")["returns"],
+                greedy_success=np.array(summary["greedy"]["outcome"]) == 1,
+                rows=rows,
+                run_dir=run_dir,
+            )
+        )
+    if not cells:
+        raise ConfigError("STUDY_DIR", str(study_dir), "no finished cell to report on")
+    return record, cells
+
+
+def _values(cell_id: str) -> dict[str, Any]:
+    import yaml
+
+    out = {}
+    for part in cell_id.split(","):
+        key, _, value = part.partition("=")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def _sort_key(cell_id: str) -> tuple:
+    return tuple(
+        (k, v if isinstance(v, (int, float)) else str(v)) for k, v in _values(cell_id).items()
+    )
+
+
+def _label(values: dict[str, Any], skip: str | None = None) -> str:
+    return ", ".join(f"{k.split('.')[-1]} = {v}" for k, v in values.items() if k != skip) or "all"
+
+
+def _groups(cells: list[CellData], key: str) -> dict[str, list[CellData]]:
+    """Cells grouped by every grid value except ``key``."""
+    out: dict[str, list[CellData]] = defaultdict(list)
+    for c in cells:
+        out[_label(c.values, key)].append(c)
+    return out
+
+
+def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Best team size by greedy score, with a bootstrap over runs (95 % intervals)."""
+    rng = np.random.default_rng(seed)
+    sizes = np.array([c.n_agents for c in cells])
+    scores = np.array([100 * c.greedy_success.mean() for c in cells])
+    best = int(np.argmax(scores))
+    boot_sizes, boot_best = [], []
+    for _ in range(n_boot):
+        s = np.array(
+            [100 * rng.choice(c.greedy_success, len(c.greedy_success)).mean() for c in cells]
+        )
+        boot_sizes.append(sizes[int(np.argmax(s))])
+        boot_best.append(s.max())
+    boot_sizes = np.array(boot_sizes)
+    values, counts = np.unique(boot_sizes, return_counts=True)
+    return {
+        "team_size": int(sizes[best]),
+        "score": float(scores[best]),
+        "size_interval_95": [
+            int(np.percentile(boot_sizes, 2.5, method="nearest")),
+            int(np.percentile(boot_sizes, 97.5, method="nearest")),
+        ],
+        "score_interval_95": [
+            float(np.percentile(boot_best, 2.5)),
+            float(np.percentile(boot_best, 97.5)),
+        ],
+        "bootstrap_share": {int(v): float(n / n_boot) for v, n in zip(values, counts, strict=True)},
+    }
+
+
+def _smooth(x: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1:
+        return x
+    kernel = np.ones(window) / window
+    return np.convolve(x, kernel, mode="valid")
+
+
+def make_report(study_dir: Path) -> Path:
+    """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    record, cells = read_study(study_dir)
+    out = study_dir / "report"
+    out.mkdir(exist_ok=True)
+    figures: list[tuple[str, str]] = []
+    grid_keys = list(cells[0].values)
+
+    # Learning curves with SEM bands.
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for c in cells:
+        r = c.returns
+        mean = r.mean(0)
+        sem = r.std(0, ddof=1) / np.sqrt(r.shape[0]) if r.shape[0] > 1 else np.zeros_like(mean)
+        w = max(1, r.shape[1] // 50)
+        m, s = _smooth(mean, w), _smooth(sem, w)
+        x = np.arange(len(m)) + w // 2
+        ax.plot(x, m, label=_label(c.values))
+        ax.fill_between(x, m - s, m + s, alpha=0.2)
+    ax.set(xlabel="episode", ylabel="return (mean ± SEM over runs)", title="Learning curves")
+    ax.legend(fontsize=8)
+    figures.append(_save(fig, out / "learning_curves.png", "Learning curves"))
+
+    # Quality of knowledge against team size.
+    summary_rows = []
+    for c in cells:
+        x = 100.0 * c.greedy_success
+        summary_rows.append(
+            {
+                "cell": c.id,
+                **c.values,
+                "runs": len(x),
+                "greedy_score": float(x.mean()),
+                "greedy_sem": float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0,
+                "final_return": float(c.returns[:, -max(1, c.returns.shape[1] // 10) :].mean()),
+            }
+        )
+    by_cell = {r["cell"]: r for r in summary_rows}
+    if "n_agents" in grid_keys:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for label, group in _groups(cells, "n_agents").items():
+            group = sorted(group, key=lambda c: c.n_agents)
+            ax.errorbar(
+                [c.n_agents for c in group],
+                [by_cell[c.id]["greedy_score"] for c in group],
+                yerr=[by_cell[c.id]["greedy_sem"] for c in group],
+                marker="o",
+                capsize=3,
+                label=label,
+            )
+        ax.set(
+            xlabel="team size N",
+            ylabel="greedy test success % of runs",
+            title="Quality of knowledge vs team size",
+            ylim=(-5, 105),
+        )
+        ax.legend(fontsize=8)
+        figures.append(_save(fig, out / "quality_vs_team_size.png", "Quality of knowledge"))
+    if "env.w_f" in grid_keys:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for label, group in _groups(cells, "env.w_f").items():
+            group = sorted(group, key=lambda c: c.values["env.w_f"])
+            ax.errorbar(
+                [str(c.values["env.w_f"]) for c in group],
+                [by_cell[c.id]["greedy_score"] for c in group],
+                yerr=[by_cell[c.id]["greedy_sem"] for c in group],
+                marker="o",
+                capsize=3,
+                label=label,
+            )
+        ax.set(
+            xlabel="W_f",
+            ylabel="greedy test success % of runs",
+            title="Rotation-reward sensitivity",
+            ylim=(-5, 105),
+        )
+        ax.legend(fontsize=8)
+        figures.append(_save(fig, out / "w_f_sensitivity.png", "W_f sensitivity"))
+
+    # Transfer curves and heat map at the first noise level.
+    transfer = [dict(r, cell=c.id) for c in cells for r in c.rows if r["test"] == "transfer"]
+    if transfer:
+        noise = transfer[0]["noise"]
+        at = [r for r in transfer if r["noise"] == noise]
+        trained = sorted({r["trained"] for r in at})
+        tested = sorted({r["tested"] for r in at})
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for tr in trained:
+            pts = sorted(
+                (r["tested"], r["score_mean"], r["score_sem"]) for r in at if r["trained"] == tr
+            )
+            ax.errorbar(
+                [p[0] for p in pts],
+                [p[1] for p in pts],
+                yerr=[p[2] for p in pts],
+                marker="o",
+                capsize=3,
+                label=f"#Tr = {tr}",
+            )
+        ax.set(
+            xlabel="#Ts (test team size)",
+            ylabel="success % (mean ± SEM over sets)",
+            title=f"Transfer across team sizes, noise p = {noise}",
+            ylim=(-5, 105),
+        )
+        ax.legend(fontsize=8)
+        figures.append(_save(fig, out / "transfer_curves.png", "Transfer curves"))
+        grid = np.full((len(trained), len(tested)), np.nan)
+        for r in at:
+            grid[trained.index(r["trained"]), tested.index(r["tested"])] = r["score_mean"]
+        fig, ax = plt.subplots(figsize=(6, 5))
+        im = ax.imshow(grid, origin="lower", vmin=0, vmax=100, cmap="viridis", aspect="auto")
+        ax.set_xticks(range(len(tested)), tested)
+        ax.set_yticks(range(len(trained)), trained)
+        for i in range(len(trained)):
+            for j in range(len(tested)):
+                if not np.isnan(grid[i, j]):
+                    ax.text(
+                        j,
+                        i,
+                        f"{grid[i, j]:.0f}",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if grid[i, j] < 60 else "black",
+                    )
+        ax.set(xlabel="#Ts", ylabel="#Tr", title=f"Transfer score (%), p = {noise}")
+        fig.colorbar(im, ax=ax)
+        figures.append(_save(fig, out / "transfer_heatmap.png", "Transfer heat map"))
+
+    # A successful greedy trajectory: the best cell's.
+    best = max(cells, key=lambda c: c.greedy_success.mean())
+    if (best.run_dir / "trajectory.png").is_file():
+        shutil.copyfile(best.run_dir / "trajectory.png", out / "trajectory.png")
+        figures.append(("trajectory.png", f"Greedy trajectory ({best.id})"))
+
+    write_table(summary_rows, out / "cells")
+    if transfer:
+        write_table(transfer, out / "transfer")
+    magic = (
+        {label: magic_team_size(group) for label, group in _groups(cells, "n_agents").items()}
+        if "n_agents" in grid_keys
+        else {}
+    )
+    (out / "magic_team_size.json").write_text(json.dumps(magic, indent=2) + "\n")
+    _write_markdown(out, record, summary_rows, transfer, magic, figures)
+    _figures_to_tensorboard(study_dir, out, figures)
+    return out
+
+
+def _save(fig, path: Path, title: str) -> tuple[str, str]:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path.name, title
+
+
+def _write_markdown(out, record, summary_rows, transfer, magic, figures) -> None:
+    lines = [f"# Study {record['study']['name']} ({record['scale']} scale)", ""]
+    if record.get("overrides"):
+        lines += [f"Overrides: `{' '.join(record['overrides'])}`", ""]
+    lines += [
+        "## Cells",
+        "",
+        "| cell | runs | greedy score % | SEM | final return |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for r in summary_rows:
+        lines.append(
+            f"| {r['cell']} | {r['runs']} | {r['greedy_score']:.1f} | "
+            f"{r['greedy_sem']:.1f} | {r['final_return']:.1f} |"
+        )
+    if magic:
+        lines += [
+            "",
+            "## Magic team size",
+            "",
+            "Best greedy score; 95 % intervals from a bootstrap over runs.",
+            "",
+            "| group | team size | 95 % interval | score % | 95 % interval |",
+            "|---|---:|---|---:|---|",
+        ]
+        for label, m in magic.items():
+            lo, hi = m["size_interval_95"]
+            slo, shi = m["score_interval_95"]
+            lines.append(
+                f"| {label} | {m['team_size']} | {lo}–{hi} | {m['score']:.1f} | "
+                f"{slo:.1f}–{shi:.1f} |"
+            )
+    if transfer:
+        lines += [
+            "",
+            "## Transfer",
+            "",
+            "| #Tr | #Ts | p | sets × episodes | score % | SEM |",
+            "|---:|---:|---:|---|---:|---:|",
+        ]
+        for r in sorted(transfer, key=lambda r: (r["noise"], r["trained"], r["tested"])):
+            lines.append(
+                f"| {r['trained']} | {r['tested']} | {r['noise']} | "
+                f"{r['sets']} × {r['episodes']} | {r['score_mean']:.1f} | "
+                f"{r['score_sem']:.1f} |"
+            )
+    lines += ["", "## Figures", ""]
+    for name, title in figures:
+        lines += [f"### {title}", "", f"![{title}]({name})", ""]
+    lines += ["Tables: `cells.csv`, `transfer.csv` (and `.json`), `magic_team_size.json`.", ""]
+    (out / "report.md").write_text("\n".join(lines))
+
+
+def _figures_to_tensorboard(study_dir: Path, out: Path, figures) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sosrl.envs.drawing import pygame_module
+
+    pg = pygame_module()
+    with SummaryWriter(str(study_dir / "tb")) as writer:
+        for name, title in figures:
+            img = pg.surfarray.array3d(pg.image.load(str(out / name))).transpose(1, 0, 2)
+            writer.add_image(f"report/{title}", img, dataformats="HWC")

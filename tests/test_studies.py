@@ -1,0 +1,147 @@
+"""Studies and reports: a tiny study end to end, resume, bad configs, the magic team size."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sosrl.cli import main
+from sosrl.config import ConfigError
+from sosrl.studies.config import load_study, plan
+from sosrl.studies.report import CellData, magic_team_size
+
+TINY = {
+    "name": "tiny",
+    "base": "box_pushing",
+    "grid": {"n_agents": [2, 3]},
+    "overrides": {
+        "env.obstacles": [],
+        "env.box_start": [130, 240, 0],
+        "env.goal": [330, 240],
+        "env.goal_line_x": 330,
+        "env.max_steps": 60,
+        "train.eps_end": 0.05,
+        "train.eps_steps": 2000,
+        "train.runs": 2,
+        "train.episodes": 40,
+    },
+    "eval": {"noise": [0.1], "team_sizes": [1, 2, 3], "sets": 2, "episodes": 4},
+}
+FIGURES = [
+    "learning_curves.png",
+    "quality_vs_team_size.png",
+    "transfer_curves.png",
+    "transfer_heatmap.png",
+    "trajectory.png",
+]
+TABLES = [
+    "cells.csv",
+    "cells.json",
+    "transfer.csv",
+    "transfer.json",
+    "magic_team_size.json",
+    "report.md",
+]
+
+
+def write(tmp_path: Path, data: dict, name="study.yaml") -> str:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("study")
+    cfg = write(tmp, TINY)
+    assert main(["study", cfg, "--out", str(tmp / "out"), "--no-progress"]) == 0
+    return cfg, tmp / "out" / "tiny-quick"
+
+
+def test_tiny_study_produces_every_table_and_figure(tiny_study):
+    _, study_dir = tiny_study
+    for cell in ("n_agents=2", "n_agents=3"):
+        run = study_dir / "cells" / cell
+        for name in (
+            "config.yaml",
+            "episodes.npz",
+            "networks.pt",
+            "summary.json",
+            "eval/results.csv",
+            "eval/results.json",
+        ):
+            assert (run / name).is_file(), (cell, name)
+    assert main(["report", str(study_dir)]) == 0
+    report = study_dir / "report"
+    for name in FIGURES + TABLES:
+        assert (report / name).stat().st_size > 0, name
+    text = (report / "report.md").read_text()
+    assert "Magic team size" in text and "| n_agents=2 |" in text and "transfer_heatmap.png" in text
+    assert any((study_dir / "tb").iterdir())
+
+
+def test_rerun_skips_finished_cells_and_resumes_missing_work(tiny_study, capsys):
+    cfg, study_dir = tiny_study
+    nets = study_dir / "cells" / "n_agents=2" / "networks.pt"
+    before = nets.stat().st_mtime_ns
+    (study_dir / "cells" / "n_agents=3" / "eval" / "results.json").unlink()  # interrupted eval
+    assert main(["study", cfg, "--out", str(study_dir.parent)]) == 0
+    out = capsys.readouterr().out
+    assert "n_agents=2" not in out.split("study done")[0]  # finished cell skipped
+    assert "[2/2] n_agents=3" in out
+    assert nets.stat().st_mtime_ns == before
+    assert (study_dir / "cells" / "n_agents=3" / "eval" / "results.json").is_file()
+
+
+def test_a_study_directory_refuses_a_different_study(tiny_study, tmp_path):
+    _, study_dir = tiny_study
+    other = write(tmp_path, {**TINY, "overrides": {**TINY["overrides"], "train.runs": 3}})
+    assert main(["study", other, "--out", str(study_dir.parent), "--no-progress"]) == 2
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"grid": {}}, "grid"),
+        ({"grid": {"n_agents": [2, 0]}}, "cell n_agents=0: n_agents"),
+        ({"grid": {"env.substeps": [1, -1]}}, "cell env.substeps=-1: env.substeps"),
+        ({"grid": {"env.nope": [1]}}, "env.nope: unknown key"),
+        ({"colour": "red"}, "colour: unknown key"),
+        ({"scales": {"huge": {}}}, "scales.huge"),
+        ({"scales": {"quick": {"grid": {"env.w_f": [1]}}}}, "scales.quick.grid.env.w_f"),
+        ({"eval": {"noise": [2.0]}}, "eval.noise"),
+        ({"name": ""}, "name"),
+    ],
+)
+def test_bad_study_configs_are_rejected(tmp_path, change, message):
+    path = write(tmp_path, {**TINY, **change})
+    with pytest.raises(ConfigError, match=message):
+        plan(load_study(path), "quick", [])
+
+
+def test_study_presets_plan():
+    for name in ("box_pushing_team_sizes", "box_pushing_w_f", "box_pushing_transfer"):
+        study = load_study(name)
+        quick, paper = plan(study, "quick", []), plan(study, "paper", [])
+        assert 1 <= len(quick) < len(paper)
+        assert all(c.config.train.runs == 100 for c in paper)
+        assert all(c.config.train.episodes == 16000 for c in paper)
+    assert len(plan(load_study("box_pushing_w_f"), "paper", [])) == 50
+
+
+def test_magic_team_size_bootstrap():
+    def cell(n, successes):
+        s = np.array(successes, dtype=bool)
+        return CellData(
+            f"n_agents={n}", {"n_agents": n}, n, np.zeros((len(s), 1)), s, [], Path(".")
+        )
+
+    clear = [cell(1, [0] * 20), cell(2, [1] * 18 + [0] * 2), cell(3, [1] * 5 + [0] * 15)]
+    m = magic_team_size(clear, n_boot=500)
+    assert m["team_size"] == 2 and m["score"] == pytest.approx(90.0)
+    assert m["size_interval_95"] == [2, 2]
+    close = [cell(1, [1] * 10 + [0] * 10), cell(2, [1] * 11 + [0] * 9)]
+    m = magic_team_size(close, n_boot=500)
+    assert m["team_size"] == 2 and m["size_interval_95"] == [1, 2]  # uncertain
+    assert 0.2 < m["bootstrap_share"][1] < 0.8
