@@ -27,7 +27,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.components import make_optimizer
+from sosrl.trainers.components import MULTI_AGENT_KEYS, make_optimizer
 
 
 @dataclass
@@ -107,14 +107,7 @@ def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> 
     )
     policy = TensorDictSequential(actor, explore)
     loss = DQNLoss(actor, action_space="categorical", delay_value=True)
-    loss.set_keys(
-        action_value=("agents", "action_value"),
-        action=("agents", "action"),
-        value=("agents", "chosen_action_value"),
-        reward=("agents", "reward"),
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
+    loss.set_keys(**MULTI_AGENT_KEYS)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
     target = HardUpdate(loss, value_network_update_interval=199)
     optim = torch.optim.Adam(loss.parameters(), lr=1e-3)

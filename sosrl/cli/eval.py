@@ -9,7 +9,7 @@ import torch
 
 from sosrl.config import ConfigError
 from sosrl.evaluation.report_tables import write_table
-from sosrl.evaluation.run_eval import EvalSpec, evaluate_run, read_run, score_name
+from sosrl.evaluation.run_eval import EvalConfig, evaluate_run, read_run, score_name
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -57,13 +57,8 @@ def parse_noise(text: str) -> tuple[float, ...]:
 
 def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
-    spec = EvalSpec(
-        parse_noise(args.noise),
-        parse_sizes(args.team_sizes),
-        args.sets,
-        args.episodes,
-        args.seed,
-        args.device,
+    spec = EvalConfig(
+        parse_noise(args.noise), parse_sizes(args.team_sizes), args.sets, args.episodes
     )
     spec.validate()
     if args.device.startswith("cuda") and not torch.cuda.is_available():
@@ -82,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         )
 
     print(f"evaluating {run_dir} ({cfg.task}, trained with N = {cfg.n_agents})")
-    rows = evaluate_run(run_dir, spec, progress=show)
+    rows = evaluate_run(run_dir, spec, args.seed, args.device, progress=show)
     g = rows[0]
     print(f"  greedy test: {g['score_mean']:.1f} ± {g['score_sem']:.1f} % of {g['sets']} runs")
     if len(rows) == 1:

@@ -14,35 +14,40 @@ from typing import Any
 
 import torch
 
-from sosrl.config import ConfigError
+from sosrl.config import ConfigError, check
 from sosrl.envs.registry import get_task
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.experiment import ExperimentConfig, load_config
 
 
 @dataclass(frozen=True)
-class EvalSpec:
-    """What to test."""
+class EvalConfig:
+    """What to test after training (a study's ``eval:`` section, or ``sosrl eval``'s options)."""
 
     noise: tuple[float, ...] = (0.1,)
     team_sizes: tuple[int, ...] = ()
-    """#Ts values; empty means the trained team size only."""
+    """Test team sizes #Ts; empty means the trained team size only."""
     sets: int = 50
+    """Network sets (runs) tested, at most."""
     episodes: int = 100
-    seed: int = 0
-    device: str = "cpu"
+    """Test episodes per set."""
 
-    def validate(self) -> None:
-        for p in self.noise:
-            if not 0.0 <= p <= 1.0:
-                raise ConfigError("--noise", p, "noise levels must lie in [0, 1]")
-        for n in self.team_sizes:
-            if n < 1:
-                raise ConfigError("--team-sizes", n, "team sizes must be >= 1")
-        if self.sets < 1:
-            raise ConfigError("--sets", self.sets, "must be >= 1")
-        if self.episodes < 1:
-            raise ConfigError("--episodes", self.episodes, "must be >= 1")
+    def validate(self, prefix: str = "") -> None:
+        p = f"{prefix}." if prefix else ""
+        check(
+            len(self.noise) >= 1 and all(0 <= x <= 1 for x in self.noise),
+            f"{p}noise",
+            self.noise,
+            "needs noise levels in [0, 1]",
+        )
+        check(
+            all(n >= 1 for n in self.team_sizes),
+            f"{p}team_sizes",
+            self.team_sizes,
+            "team sizes must be >= 1",
+        )
+        check(self.sets >= 1, f"{p}sets", self.sets, "must be >= 1")
+        check(self.episodes >= 1, f"{p}episodes", self.episodes, "must be >= 1")
 
 
 def read_run(run_dir: Path) -> tuple[ExperimentConfig, Any, dict]:
@@ -81,12 +86,14 @@ def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     }
 
 
-def evaluate_run(run_dir: Path, spec: EvalSpec, progress=None) -> list[dict[str, Any]]:
+def evaluate_run(
+    run_dir: Path, spec: EvalConfig, seed: int = 0, device: str = "cpu", progress=None
+) -> list[dict[str, Any]]:
     """All table rows for ``run_dir`` under ``spec`` (see the module docstring)."""
     spec.validate()
     cfg, networks, summary = read_run(run_dir)
     success = torch.tensor(summary["greedy"]["outcome"]) == 1
-    gen = torch.Generator().manual_seed(spec.seed)
+    gen = torch.Generator().manual_seed(seed)
     runs = network_sets(cfg.task, success, spec.sets, gen)
     rows = [greedy_row(cfg, summary)]
     if not runs:
@@ -103,8 +110,8 @@ def evaluate_run(run_dir: Path, spec: EvalSpec, progress=None) -> list[dict[str,
                 spec.episodes,
                 p,
                 cfg.env.max_steps,
-                seed=spec.seed,
-                device=spec.device,
+                seed=seed,
+                device=device,
             )
             rows.append({"test": "transfer", **result.row()})
             if progress is not None:

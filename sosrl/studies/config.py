@@ -13,35 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sosrl.config import ConfigError, apply_overrides, check, from_dict, load_yaml
+from sosrl.evaluation.run_eval import EvalConfig
 from sosrl.experiment import ExperimentConfig, build, read_source
-
-
-@dataclass(frozen=True)
-class StudyEval:
-    """Tests of every cell after training."""
-
-    noise: tuple[float, ...] = (0.1,)
-    team_sizes: tuple[int, ...] = ()
-    """Test team sizes #Ts (empty: each cell's trained size only)."""
-    sets: int = 50
-    episodes: int = 100
-
-    def validate(self, prefix: str = "") -> None:
-        p = f"{prefix}." if prefix else ""
-        check(
-            len(self.noise) >= 1 and all(0 <= x <= 1 for x in self.noise),
-            f"{p}noise",
-            self.noise,
-            "needs noise levels in [0, 1]",
-        )
-        check(
-            all(n >= 1 for n in self.team_sizes),
-            f"{p}team_sizes",
-            self.team_sizes,
-            "team sizes must be >= 1",
-        )
-        check(self.sets >= 1, f"{p}sets", self.sets, "must be >= 1")
-        check(self.episodes >= 1, f"{p}episodes", self.episodes, "must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -51,7 +24,7 @@ class Scale:
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     """Replaces the values of these grid keys (e.g. fewer team sizes for ``quick``)."""
     overrides: dict[str, Any] = field(default_factory=dict)
-    eval: StudyEval | None = None
+    eval: EvalConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -63,7 +36,7 @@ class StudyConfig:
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     overrides: dict[str, Any] = field(default_factory=dict)
     scales: dict[str, Scale] = field(default_factory=dict)
-    eval: StudyEval = field(default_factory=StudyEval)
+    eval: EvalConfig = field(default_factory=EvalConfig)
 
     def validate(self, prefix: str = "") -> None:
         check(
@@ -93,7 +66,7 @@ class StudyConfig:
                     f"is not a key of grid ({sorted(self.grid)})",
                 )
 
-    def at(self, scale: str) -> tuple[dict[str, tuple[Any, ...]], dict[str, Any], StudyEval]:
+    def at(self, scale: str) -> tuple[dict[str, tuple[Any, ...]], dict[str, Any], EvalConfig]:
         """Grid, overrides and evaluation of this study at ``scale``."""
         s = self.scales.get(scale, Scale())
         grid = {**self.grid, **s.grid}

@@ -185,46 +185,15 @@ def make_report(study_dir: Path) -> Path:
             }
         )
     by_cell = {r["cell"]: r for r in summary_rows}
-    if "n_agents" in grid_keys:
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for label, group in _groups(cells, "n_agents").items():
-            group = sorted(group, key=lambda c: c.n_agents)
-            ax.errorbar(
-                [c.n_agents for c in group],
-                [by_cell[c.id]["greedy_score"] for c in group],
-                yerr=[by_cell[c.id]["greedy_sem"] for c in group],
-                marker="o",
-                capsize=3,
-                label=label,
-            )
-        ax.set(
-            xlabel="team size N",
-            ylabel="greedy test success % of runs",
-            title="Quality of knowledge vs team size",
-            ylim=(-5, 105),
-        )
-        ax.legend(fontsize=8)
-        figures.append(_save(fig, out / "quality_vs_team_size.png", "Quality of knowledge"))
-    if "env.w_f" in grid_keys:
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for label, group in _groups(cells, "env.w_f").items():
-            group = sorted(group, key=lambda c: c.values["env.w_f"])
-            ax.errorbar(
-                [str(c.values["env.w_f"]) for c in group],
-                [by_cell[c.id]["greedy_score"] for c in group],
-                yerr=[by_cell[c.id]["greedy_sem"] for c in group],
-                marker="o",
-                capsize=3,
-                label=label,
-            )
-        ax.set(
-            xlabel="W_f",
-            ylabel="greedy test success % of runs",
-            title="Rotation-reward sensitivity",
-            ylim=(-5, 105),
-        )
-        ax.legend(fontsize=8)
-        figures.append(_save(fig, out / "w_f_sensitivity.png", "W_f sensitivity"))
+    # Quality of knowledge against team size, and against W_f (SPEC §4).
+    views = [("n_agents", "team size N", "Quality of knowledge vs team size",
+              "quality_vs_team_size.png", "Quality of knowledge"),
+             ("env.w_f", "W_f", "Rotation-reward sensitivity", "w_f_sensitivity.png",
+              "W_f sensitivity")]
+    for key, xlabel, title, name, caption in views:
+        if key in grid_keys:
+            fig = _score_figure(plt, cells, by_cell, key, xlabel, title)
+            figures.append(_save(fig, out / name, caption))
 
     # Transfer curves and heat map at the first noise level.
     transfer = [dict(r, cell=c.id) for c in cells for r in c.rows if r["test"] == "transfer"]
@@ -295,6 +264,20 @@ def make_report(study_dir: Path) -> Path:
     _write_markdown(out, record, summary_rows, transfer, magic, figures)
     _figures_to_tensorboard(study_dir, out, figures)
     return out
+
+
+def _score_figure(plt, cells, by_cell, key: str, xlabel: str, title: str):
+    """Greedy score (± SEM over runs) against the grid key ``key``, a line per other value."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, group in _groups(cells, key).items():
+        group = sorted(group, key=lambda c: c.values[key])
+        xs = [c.values[key] if key == "n_agents" else str(c.values[key]) for c in group]
+        ax.errorbar(xs, [by_cell[c.id]["greedy_score"] for c in group],
+                    yerr=[by_cell[c.id]["greedy_sem"] for c in group],
+                    marker="o", capsize=3, label=label)
+    ax.set(xlabel=xlabel, ylabel="greedy test success % of runs", title=title, ylim=(-5, 105))
+    ax.legend(fontsize=8)
+    return fig
 
 
 def _save(fig, path: Path, title: str) -> tuple[str, str]:

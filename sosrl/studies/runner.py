@@ -19,7 +19,7 @@ import yaml
 
 from sosrl.config import ConfigError, to_dict
 from sosrl.evaluation.report_tables import write_table
-from sosrl.evaluation.run_eval import EvalSpec, evaluate_run
+from sosrl.evaluation.run_eval import evaluate_run
 from sosrl.experiment import load_config, resolved
 from sosrl.studies.config import Cell, StudyConfig, plan
 from sosrl.trainers.outputs import atomic_write_text
@@ -92,8 +92,7 @@ def run_study(
     from sosrl.trainers.outputs import create_run_dir
 
     study_dir, cells = prepare(study, scale, overrides, out)
-    ev = study.at(scale)[2]
-    spec = EvalSpec(ev.noise, ev.team_sizes, ev.sets, ev.episodes, seed=0)
+    spec = study.at(scale)[2]
     total, started = len(cells), time.perf_counter()
     done_before = sum(cell_state(study_dir / "cells" / c.id) == "done" for c in cells)
     counter = {"n": done_before}

@@ -22,6 +22,17 @@ def run_seeds(seed: int, runs: int) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(runs)]
 
 
+MULTI_AGENT_KEYS = {
+    "action_value": ("agents", "action_value"),
+    "action": ("agents", "action"),
+    "value": ("agents", "chosen_action_value"),
+    "reward": ("agents", "reward"),
+    "done": ("agents", "done"),
+    "terminated": ("agents", "terminated"),
+}
+"""``DQNLoss`` keys of a multi-agent group ``"agents"`` (per-agent reward and done flags)."""
+
+
 def _max_value(action_value: torch.Tensor) -> torch.Tensor:
     return action_value.amax(dim=-1, keepdim=True)
 
@@ -51,14 +62,7 @@ def make_loss(actor: QValueActor, cfg: TrainConfig) -> DQNLoss:
         double_dqn=cfg.double_dqn,
         reduction="none",
     )
-    loss.set_keys(
-        action_value=("agents", "action_value"),
-        action=("agents", "action"),
-        value=("agents", "chosen_action_value"),
-        reward=("agents", "reward"),
-        done=("agents", "done"),
-        terminated=("agents", "terminated"),
-    )
+    loss.set_keys(**MULTI_AGENT_KEYS)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)
     return loss
 
