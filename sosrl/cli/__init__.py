@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
-from sosrl.cli import bench, eval, render, report, study, train
+from sosrl.cli import bench, evaluate, render, report, study, train
 from sosrl.config import ConfigError
 
 COMMANDS = {
     "train": train,
-    "eval": eval,
+    "eval": evaluate,
     "study": study,
     "report": report,
     "render": render,
@@ -35,6 +36,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sosrl`` console script; returns the exit status."""
     args = parser().parse_args(argv)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # no storage-size chatter
     try:
         return COMMANDS[args.command].run(args) or 0
     except (ConfigError, ValueError) as err:
