@@ -261,7 +261,8 @@ def make_report(study_dir: Path) -> Path:
         else {}
     )
     (out / "magic_team_size.json").write_text(json.dumps(magic, indent=2) + "\n")
-    _write_markdown(out, record, summary_rows, transfer, magic, figures)
+    no_sets = [c.id for c in cells if not any(r["test"] == "transfer" for r in c.rows)]
+    _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets)
     _figures_to_tensorboard(study_dir, out, figures)
     return out
 
@@ -289,7 +290,7 @@ def _save(fig, path: Path, title: str) -> tuple[str, str]:
     return path.name, title
 
 
-def _write_markdown(out, record, summary_rows, transfer, magic, figures) -> None:
+def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets) -> None:
     lines = [f"# Study {record['study']['name']} ({record['scale']} scale)", ""]
     if record.get("overrides"):
         lines += [f"Overrides: `{' '.join(record['overrides'])}`", ""]
