@@ -78,6 +78,7 @@ def test_tiny_study_produces_every_table_and_figure(tiny_study):
         assert (report / name).stat().st_size > 0, name
     text = (report / "report.md").read_text()
     assert "Magic team size" in text and "| n_agents=2 |" in text and "transfer_heatmap.png" in text
+    assert "## Transfer" in text
     assert any((study_dir / "tb").iterdir())
 
 

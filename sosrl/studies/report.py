@@ -322,6 +322,9 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
                 f"| {label} | {m['team_size']} | {lo}–{hi} | {m['score']:.1f} | "
                 f"{slo:.1f}–{shi:.1f} |"
             )
+    if no_sets:
+        lines += ["", "No transfer test for " + ", ".join(no_sets) + ": no run there passed "
+                  "its greedy test, so no network set qualified (SPEC §4)."]
     if transfer:
         lines += [
             "",
