@@ -99,6 +99,31 @@ def test_greedy_and_noisy_play_are_deterministic():
         play(BoxPushingEnv(6, 3), net, 10, noise=0.1)
 
 
+def test_transfer_batches_respect_the_memory_cap(monkeypatch):
+    import sosrl.evaluation.transfer as transfer
+
+    net = BatchedDuelingQNet(4, 3, 9, (16,), seeds=range(4))
+    per_network = 9 * 16 + 16 + 16 * 7 + 7
+    assert transfer.sets_per_batch_for(net, 5, 10) == max(
+        1, transfer.MAX_DEPLOYED_PARAMETERS // (5 * per_network * 10)
+    )
+    monkeypatch.setattr(transfer, "MAX_DEPLOYED_PARAMETERS", 5 * per_network * 10 * 2)
+    assert transfer.sets_per_batch_for(net, 5, 10) == 2
+    result = transfer.transfer_test(
+        "box_pushing", load_config("box_pushing").env, net, [0, 1, 2], 5, 10, 0.1, 30
+    )
+    assert len(result.set_scores) == 3  # played in two batches
+
+
+def test_hooks_test_copies_and_leave_the_training_networks_alone():
+    from sosrl.evaluation.hooks import cpu_copy
+
+    net = BatchedDuelingQNet(2, 2, 9, (16,), dtype=torch.float64)
+    copy = cpu_copy(net)
+    assert copy is not net and copy.weights[0].data_ptr() != net.weights[0].data_ptr()
+    assert net.weights[0].dtype == torch.float64 and torch.equal(copy.weights[0], net.weights[0])
+
+
 def test_transfer_is_batched_and_seeded():
     net = BatchedDuelingQNet(3, 2, 9, (16,), seeds=range(3))
     cfg = load_config("box_pushing").env
@@ -147,7 +172,7 @@ def test_sosrl_eval_writes_tables(trained_run, capsys):
 def test_evaluation_hooks_watch_training_without_changing_it():
     from sosrl.trainers.iql import train
 
-    base = [*EASY_LAYOUT, "train.runs=3", "train.episodes=40"]
+    base = [*EASY_LAYOUT, "train.runs=3", "train.episodes=45"]
     plain = train(load_config("box_pushing", base))
     calls = []
 
@@ -163,7 +188,8 @@ def test_evaluation_hooks_watch_training_without_changing_it():
     assert torch.equal(plain.episodes.returns, watched.episodes.returns)
     for p, q in zip(plain.networks.parameters(), watched.networks.parameters(), strict=True):
         assert torch.equal(p, q)
-    assert [c[0] for c in calls] == [15, 30, 40] and [c[1] for c in calls] == [False, False, True]
+    # Every 15 episodes, and once at the end on the final networks (not twice at 45).
+    assert [c[0] for c in calls] == [15, 30, 45] and [c[1] for c in calls] == [False, False, True]
     last = watched.evaluations[-1]
     assert set(last) >= {
         "env_steps",

@@ -79,6 +79,9 @@ def test_tiny_study_produces_every_table_and_figure(tiny_study):
     text = (report / "report.md").read_text()
     assert "Magic team size" in text and "| n_agents=2 |" in text and "transfer_heatmap.png" in text
     assert "## Transfer" in text
+    assert yaml.safe_load((study_dir / "cells" / "n_agents=2" / "cell.yaml").read_text()) == {
+        "n_agents": 2
+    }
     assert any((study_dir / "tb").iterdir())
 
 
@@ -121,6 +124,13 @@ def test_bad_study_configs_are_rejected(tmp_path, change, message):
         plan(load_study(path), "quick", [])
 
 
+def test_list_valued_grid_keys_make_distinct_cells(tmp_path):
+    grid = {"env.box_start": [[130, 240, 0], [140, 240, 0]], "train.hidden": [[16], [16, 16]]}
+    cells = plan(load_study(write(tmp_path, {**TINY, "grid": grid})), "quick", [])
+    assert len({c.id for c in cells}) == 4
+    assert {c.config.train.hidden for c in cells} == {(16,), (16, 16)}
+
+
 def test_study_presets_plan():
     for name in ("box_pushing_team_sizes", "box_pushing_w_f", "box_pushing_transfer"):
         study = load_study(name)
@@ -135,13 +145,16 @@ def test_magic_team_size_bootstrap():
     def cell(n, successes):
         s = np.array(successes, dtype=bool)
         return CellData(
-            f"n_agents={n}", {"n_agents": n}, n, np.zeros((len(s), 1)), s, [], Path(".")
+            f"n_agents={n}", {"n_agents": n}, n, np.zeros((len(s), 1)), {}, s, [], Path(".")
         )
 
     clear = [cell(1, [0] * 20), cell(2, [1] * 18 + [0] * 2), cell(3, [1] * 5 + [0] * 15)]
     m = magic_team_size(clear, n_boot=500)
     assert m["team_size"] == 2 and m["score"] == pytest.approx(90.0)
     assert m["size_interval_95"] == [2, 2]
+    tied = magic_team_size([cell(1, [1] * 6), cell(2, [1] * 6)], n_boot=400)
+    assert tied["tied_sizes"] == [1, 2]
+    assert 0.3 < tied["bootstrap_share"][1] < 0.7  # ties broken at random, not to the smaller
     close = [cell(1, [1] * 10 + [0] * 10), cell(2, [1] * 11 + [0] * 9)]
     m = magic_team_size(close, n_boot=500)
     assert m["team_size"] == 2 and m["size_interval_95"] == [1, 2]  # uncertain

@@ -46,6 +46,12 @@ class HookContext:
 EvalHook = Callable[[HookContext], dict[str, float]]
 
 
+def cpu_copy(net: BatchedDuelingQNet) -> BatchedDuelingQNet:
+    """A CPU copy of ``net``: ``Module.to`` moves in place, and the trainer's networks must stay
+    where they are (the loss and the optimizer hold the same tensors)."""
+    return net.select(torch.arange(net.n_networks).reshape(net.n_runs, net.n_agents)).cpu()
+
+
 class GreedyScoreHook:
     """The greedy test of every run: % of runs that succeed (box-pushing's score)."""
 
@@ -55,7 +61,7 @@ class GreedyScoreHook:
     def __call__(self, ctx: HookContext) -> dict[str, float]:
         cfg = ctx.cfg
         env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, seed=self.seed)
-        result = greedy_test(env, ctx.networks.to("cpu"), cfg.env.max_steps)
+        result = greedy_test(env, cpu_copy(ctx.networks), cfg.env.max_steps)
         self.last_success = result.success
         return {"eval/greedy_score": float(get_task(cfg.task).score(result).mean())}
 
@@ -80,7 +86,7 @@ class TransferHook:
 
     def __call__(self, ctx: HookContext) -> dict[str, float]:
         cfg = ctx.cfg
-        nets = ctx.networks.to("cpu")
+        nets = cpu_copy(ctx.networks)
         env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, seed=self.seed)
         success = greedy_test(env, nets, cfg.env.max_steps).success
         runs = network_sets(cfg.task, success, self.sets, torch.Generator().manual_seed(self.seed))

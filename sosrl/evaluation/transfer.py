@@ -55,6 +55,13 @@ class TransferResult:
         return {**d, "sets": len(self.runs), "score_mean": self.mean, "score_sem": self.sem}
 
 
+def sets_per_batch_for(networks: BatchedDuelingQNet, n_test: int, episodes: int) -> int:
+    """How many network sets to play at once so that the deployed (copied) weights stay under
+    :data:`MAX_DEPLOYED_PARAMETERS`: each world holds ``n_test`` networks."""
+    per_network = sum(p[0].numel() for p in networks.parameters())  # p[0]: one network's share
+    return max(1, MAX_DEPLOYED_PARAMETERS // (n_test * per_network * episodes))
+
+
 def network_sets(
     task: str, greedy_success: torch.Tensor, limit: int, generator: torch.Generator
 ) -> list[int]:
@@ -94,8 +101,7 @@ def transfer_test(
         raise ValueError(f"episodes and n_test must be >= 1, got {episodes}, {n_test}")
     gen = torch.Generator().manual_seed(seed)
     trained = networks.n_agents
-    per_world = n_test * sum(p[0].numel() for p in networks.parameters()) // networks.n_networks
-    sets_per_batch = max(1, MAX_DEPLOYED_PARAMETERS // (per_world * episodes))
+    sets_per_batch = sets_per_batch_for(networks, n_test, episodes)
     score = get_task(task).score
     scores: list[float] = []
     for start in range(0, len(runs), sets_per_batch):

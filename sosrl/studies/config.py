@@ -106,7 +106,8 @@ def _dotted(values: dict[str, Any]) -> list[str]:
 
 
 def cell_id(values: dict[str, Any]) -> str:
-    """A folder name for a cell, e.g. ``n_agents=3,env.w_f=10``."""
+    """A folder name for a cell, e.g. ``n_agents=3,env.w_f=10`` (only a name: the values
+    themselves are stored in the cell's ``cell.yaml``)."""
     return ",".join(f"{k}={v}" for k, v in values.items()).replace("/", "_").replace(" ", "")
 
 
@@ -126,4 +127,8 @@ def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
             reason = str(err).split(": ", 1)[-1].rsplit(" (got", 1)[0]
             raise ConfigError(f"cell {cell_id(values)}: {err.field}", err.value, reason) from None
         cells.append(Cell(cell_id(values), values, cfg))
+    ids = [c.id for c in cells]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise ConfigError("grid", dup, "two cells would share this folder name")
     return cells

@@ -39,6 +39,8 @@ class CellData:
     n_agents: int
     returns: np.ndarray
     """``[runs, episodes]``."""
+    components: dict[str, np.ndarray]
+    """Each reward term's per-episode sum, ``[runs, episodes]``."""
     greedy_success: np.ndarray
     """``[runs]`` bool."""
     rows: list[dict]
@@ -55,18 +57,21 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
         raise ConfigError("STUDY_DIR", str(study_dir), "no study.yaml: not a study directory")
     record = yaml.safe_load(marker.read_text())
     cells = []
-    for run_dir in sorted((study_dir / "cells").glob("*"), key=lambda p: _sort_key(p.name)):
+    for run_dir in sorted((study_dir / "cells").glob("*"), key=_sort_key):
         if not (run_dir / "eval" / "results.json").is_file():
             continue  # not finished
         cfg = load_config(str(run_dir / "config.yaml"))
         summary = json.loads((run_dir / "summary.json").read_text())
         rows = json.loads((run_dir / "eval" / "results.json").read_text())
+        episodes = np.load(run_dir / "episodes.npz")
         cells.append(
             CellData(
                 id=run_dir.name,
-                values=_values(run_dir.name),
+                values=_values(run_dir),
                 n_agents=cfg.n_agents,
-                returns=np.load(run_dir / "episodes.npz")["returns"],
+                returns=episodes["returns"],
+                components={k.removeprefix("reward_"): episodes[k] for k in episodes.files
+                            if k.startswith("reward_")},
                 greedy_success=np.array(summary["greedy"]["outcome"]) == 1,
                 rows=rows,
                 run_dir=run_dir,
@@ -77,20 +82,20 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
     return record, cells
 
 
-def _values(cell_id: str) -> dict[str, Any]:
+def _values(run_dir: Path) -> dict[str, Any]:
     import yaml
 
-    out = {}
-    for part in cell_id.split(","):
-        key, _, value = part.partition("=")
-        out[key] = yaml.safe_load(value)
-    return out
+    path = run_dir / "cell.yaml"
+    if not path.is_file():
+        raise ConfigError("STUDY_DIR", str(run_dir), "a cell without cell.yaml")
+    return yaml.safe_load(path.read_text())
 
 
-def _sort_key(cell_id: str) -> tuple:
-    return tuple(
-        (k, v if isinstance(v, (int, float)) else str(v)) for k, v in _values(cell_id).items()
-    )
+def _sort_key(run_dir: Path) -> tuple:
+    if not (run_dir / "cell.yaml").is_file():
+        return ()
+    values = _values(run_dir).items()
+    return tuple((k, v if isinstance(v, (int, float)) else str(v)) for k, v in values)
 
 
 def _label(values: dict[str, Any], skip: str | None = None) -> str:
@@ -110,18 +115,20 @@ def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) ->
     rng = np.random.default_rng(seed)
     sizes = np.array([c.n_agents for c in cells])
     scores = np.array([100 * c.greedy_success.mean() for c in cells])
-    best = int(np.argmax(scores))
+    tied = np.flatnonzero(scores == scores.max())
+    best = int(tied[0])
     boot_sizes, boot_best = [], []
     for _ in range(n_boot):
-        s = np.array(
-            [100 * rng.choice(c.greedy_success, len(c.greedy_success)).mean() for c in cells]
-        )
-        boot_sizes.append(sizes[int(np.argmax(s))])
+        s = np.array([100 * rng.choice(c.greedy_success, len(c.greedy_success)).mean()
+                      for c in cells])
+        winners = np.flatnonzero(s == s.max())
+        boot_sizes.append(sizes[int(rng.choice(winners))])  # ties broken at random
         boot_best.append(s.max())
     boot_sizes = np.array(boot_sizes)
     values, counts = np.unique(boot_sizes, return_counts=True)
     return {
         "team_size": int(sizes[best]),
+        "tied_sizes": [int(sizes[i]) for i in tied],
         "score": float(scores[best]),
         "size_interval_95": [
             int(np.percentile(boot_sizes, 2.5, method="nearest")),
@@ -170,6 +177,19 @@ def make_report(study_dir: Path) -> Path:
     ax.legend(fontsize=8)
     figures.append(_save(fig, out / "learning_curves.png", "Learning curves"))
 
+    # Each reward term's learning curve (mean over runs).
+    names = list(cells[0].components)
+    if names:
+        fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.6), squeeze=False)
+        for ax, name in zip(axes[0], names, strict=True):
+            for c in cells:
+                x = c.components[name].mean(0)
+                w = max(1, len(x) // 50)
+                ax.plot(np.arange(len(x) - w + 1) + w // 2, _smooth(x, w), label=_label(c.values))
+            ax.set(xlabel="episode", title=f"{name} term (mean over runs)")
+        axes[0][0].legend(fontsize=7)
+        figures.append(_save(fig, out / "reward_terms.png", "Reward terms"))
+
     # Quality of knowledge against team size.
     summary_rows = []
     for c in cells:
@@ -198,53 +218,30 @@ def make_report(study_dir: Path) -> Path:
     # Transfer curves and heat map at the first noise level.
     transfer = [dict(r, cell=c.id) for c in cells for r in c.rows if r["test"] == "transfer"]
     if transfer:
+        group_of = {c.id: _label(c.values, "n_agents") for c in cells}
         noise = transfer[0]["noise"]
         at = [r for r in transfer if r["noise"] == noise]
-        trained = sorted({r["trained"] for r in at})
-        tested = sorted({r["tested"] for r in at})
+        groups = list(dict.fromkeys(group_of[r["cell"]] for r in at))
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        for tr in trained:
-            pts = sorted(
-                (r["tested"], r["score_mean"], r["score_sem"]) for r in at if r["trained"] == tr
-            )
-            ax.errorbar(
-                [p[0] for p in pts],
-                [p[1] for p in pts],
-                yerr=[p[2] for p in pts],
-                marker="o",
-                capsize=3,
-                label=f"#Tr = {tr}",
-            )
-        ax.set(
-            xlabel="#Ts (test team size)",
-            ylabel="success % (mean ± SEM over sets)",
-            title=f"Transfer across team sizes, noise p = {noise}",
-            ylim=(-5, 105),
-        )
-        ax.legend(fontsize=8)
+        for group in groups:
+            rows = [r for r in at if group_of[r["cell"]] == group]
+            for tr in sorted({r["trained"] for r in rows}):
+                pts = sorted((r["tested"], r["score_mean"], r["score_sem"]) for r in rows
+                             if r["trained"] == tr)
+                label = f"#Tr = {tr}" + (f", {group}" if len(groups) > 1 else "")
+                ax.errorbar([p[0] for p in pts], [p[1] for p in pts], yerr=[p[2] for p in pts],
+                            marker="o", capsize=3, label=label)
+        ax.set(xlabel="#Ts (test team size)", ylabel="success % (mean ± SEM over sets)",
+               title=f"Transfer across team sizes, noise p = {noise}", ylim=(-5, 105))
+        ax.legend(fontsize=7)
         figures.append(_save(fig, out / "transfer_curves.png", "Transfer curves"))
-        grid = np.full((len(trained), len(tested)), np.nan)
-        for r in at:
-            grid[trained.index(r["trained"]), tested.index(r["tested"])] = r["score_mean"]
-        fig, ax = plt.subplots(figsize=(6, 5))
-        im = ax.imshow(grid, origin="lower", vmin=0, vmax=100, cmap="viridis", aspect="auto")
-        ax.set_xticks(range(len(tested)), tested)
-        ax.set_yticks(range(len(trained)), trained)
-        for i in range(len(trained)):
-            for j in range(len(tested)):
-                if not np.isnan(grid[i, j]):
-                    ax.text(
-                        j,
-                        i,
-                        f"{grid[i, j]:.0f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="white" if grid[i, j] < 60 else "black",
-                    )
-        ax.set(xlabel="#Ts", ylabel="#Tr", title=f"Transfer score (%), p = {noise}")
-        fig.colorbar(im, ax=ax)
-        figures.append(_save(fig, out / "transfer_heatmap.png", "Transfer heat map"))
+        for i, group in enumerate(groups):
+            rows = [r for r in at if group_of[r["cell"]] == group]
+            name = "transfer_heatmap.png" if len(groups) == 1 else f"transfer_heatmap_{i}.png"
+            fig = _heatmap(plt, rows, f"Transfer score (%), p = {noise}" +
+                           (f", {group}" if len(groups) > 1 else ""))
+            figures.append(_save(fig, out / name, "Transfer heat map" +
+                                 (f" ({group})" if len(groups) > 1 else "")))
 
     # A successful greedy trajectory: the best cell's.
     best = max(cells, key=lambda c: c.greedy_success.mean())
@@ -265,6 +262,27 @@ def make_report(study_dir: Path) -> Path:
     _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets)
     _figures_to_tensorboard(study_dir, out, figures)
     return out
+
+
+def _heatmap(plt, rows: list[dict], title: str):
+    """The #Tr × #Ts matrix of transfer scores of one group of cells."""
+    trained = sorted({r["trained"] for r in rows})
+    tested = sorted({r["tested"] for r in rows})
+    grid = np.full((len(trained), len(tested)), np.nan)
+    for r in rows:
+        grid[trained.index(r["trained"]), tested.index(r["tested"])] = r["score_mean"]
+    fig, ax = plt.subplots(figsize=(6, 5))
+    im = ax.imshow(grid, origin="lower", vmin=0, vmax=100, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(tested)), tested)
+    ax.set_yticks(range(len(trained)), trained)
+    for i in range(len(trained)):
+        for j in range(len(tested)):
+            if not np.isnan(grid[i, j]):
+                ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                        color="white" if grid[i, j] < 60 else "black")
+    ax.set(xlabel="#Ts", ylabel="#Tr", title=title)
+    fig.colorbar(im, ax=ax)
+    return fig
 
 
 def _score_figure(plt, cells, by_cell, key: str, xlabel: str, title: str):

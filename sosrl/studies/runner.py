@@ -42,7 +42,8 @@ class LocalBackend:
 
 
 def cell_state(run_dir: Path) -> str:
-    """``done``, ``resumable``, ``started`` (a config but no checkpoint) or ``new``."""
+    """``done``, ``resumable``, ``started`` (a config but no checkpoint) or ``new`` (nothing
+    but the cell's grid values)."""
     if (run_dir / "summary.json").is_file() and (run_dir / "eval" / "results.json").is_file():
         return "done"
     if (run_dir / "checkpoint.pt").is_file() and (run_dir / "config.yaml").is_file():
@@ -71,9 +72,13 @@ def prepare(
         study_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(marker, yaml.safe_dump(record, sort_keys=False))
     for cell in cells:  # a cell directory must hold this cell's config, or nothing
-        cfg_file = study_dir / "cells" / cell.id / "config.yaml"
+        cell_dir = study_dir / "cells" / cell.id
+        cfg_file = cell_dir / "config.yaml"
         if cfg_file.is_file() and load_config(str(cfg_file)) != cell.config:
             raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
+        if not (cell_dir / "cell.yaml").is_file():  # the grid values, for the report
+            cell_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(cell_dir / "cell.yaml", yaml.safe_dump(cell.values, sort_keys=False))
     return study_dir, cells
 
 
@@ -89,7 +94,7 @@ def run_study(
     from torch.utils.tensorboard import SummaryWriter
 
     from sosrl.trainers.iql import train
-    from sosrl.trainers.outputs import create_run_dir
+    from sosrl.trainers.outputs import write_config
 
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
@@ -107,9 +112,8 @@ def run_study(
                 f"[{counter['n'] + 1}/{total}] {cell.id}: {state} "
                 f"({cell.config.train.runs} runs, {cell.config.train.episodes} episodes)"
             )
-        if state == "new":
-            run_dir.parent.mkdir(parents=True, exist_ok=True)
-            create_run_dir(cell.config, cell.id)
+        if state == "new":  # the folder holds only the cell's grid values so far
+            write_config(cell.config, run_dir)
         if not (run_dir / "summary.json").is_file():
             with SummaryWriter(str(run_dir / "tb")) as writer:
                 train(

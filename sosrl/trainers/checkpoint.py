@@ -70,6 +70,9 @@ def load_checkpoint(learner: Learner, path: str | Path) -> None:
         learner.optim.load_state_dict(state["optim"])
         learner.explore.load_state_dict(state["explore"])
         learner.buffer.load_state_dict(state["buffer"])
+        storage = learner.buffer.storage
+        if storage.initialized:  # loaded on the CPU: back to the device of the training
+            storage._storage = storage._storage.to(device)
         learner.env.load_checkpoint_state(state["env"])
         learner.log.load_state_dict(state["log"])
     except (RuntimeError, KeyError, ValueError) as err:

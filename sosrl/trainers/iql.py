@@ -91,7 +91,8 @@ def train(
         if log.finished.all():  # also true at once when resuming a finished training
             break
         step, sample, losses = iteration(learner, batch, tc.batch_size)
-        if hooks and tc.eval_every and int(log.count.min()) >= next_eval:
+        due = hooks and tc.eval_every and int(log.count.min()) >= next_eval
+        if due and not log.finished.all():  # at the end the final hook runs instead
             ctx = HookContext(cfg, net, step, int(log.count.min()), final=False)
             history.append({"env_steps": step, **run_hooks(hooks, ctx, logger)})
             next_eval += tc.eval_every

@@ -36,8 +36,13 @@ def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError("train.name", name, f"run directory {run_dir} exists and is not empty")
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(resolved(cfg), sort_keys=False))
+    write_config(cfg, run_dir)
     return run_dir
+
+
+def write_config(cfg: ExperimentConfig, run_dir: Path) -> None:
+    """``config.yaml``: the resolved config, written before training starts."""
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(resolved(cfg), sort_keys=False))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
