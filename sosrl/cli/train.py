@@ -68,6 +68,12 @@ def run(args: argparse.Namespace) -> int:
         result = train(
             cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress, logger=writer
         )
-    score = float(result.greedy.success.float().mean() * 100)
-    print(f"greedy test: {score:.0f}% of {cfg.train.runs} runs succeed; outputs in {run_dir}")
+    from sosrl.envs.registry import get_task
+
+    task = get_task(cfg.task)
+    score = float(task.score(result.greedy).float().mean())
+    print(
+        f"greedy test: {score:.1f} ({task.score_name}, mean over {cfg.train.runs} runs); "
+        f"outputs in {run_dir}"
+    )
     return 0

@@ -10,6 +10,7 @@ import torch
 from torchrl.envs import EnvBase
 
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.self_assembly import SelfAssemblyConfig, SelfAssemblyEnv
 
 
 @dataclass(frozen=True)
@@ -31,9 +32,21 @@ def _box_pushing_score(result: Any) -> torch.Tensor:
     return 100.0 * result.success.float()  # SPEC §4: % of successful episodes
 
 
+def _self_assembly_score(result: Any) -> torch.Tensor:
+    return result.goal_reward  # SPEC §4: R_goal of the episode, 0 when it never touched
+
+
 TASKS: dict[str, Task] = {
     "box_pushing": Task(
         "box_pushing", BoxPushingConfig, BoxPushingEnv, _box_pushing_score, "success %", True
+    ),
+    "self_assembly": Task(
+        "self_assembly",
+        SelfAssemblyConfig,
+        SelfAssemblyEnv,
+        _self_assembly_score,
+        "R_goal",
+        False,
     ),
 }
 

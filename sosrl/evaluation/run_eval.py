@@ -69,8 +69,11 @@ def read_run(run_dir: Path) -> tuple[ExperimentConfig, Any, dict]:
 
 def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     """The quality-of-knowledge score: % of runs whose greedy test succeeded (box-pushing)."""
-    success = torch.tensor(summary["greedy"]["outcome"]) == 1
-    x = 100.0 * success.float()
+    greedy = summary["greedy"]
+    if "score_per_run" in greedy:
+        x = torch.tensor(greedy["score_per_run"], dtype=torch.float32)
+    else:  # box-pushing's score from the outcomes alone
+        x = 100.0 * (torch.tensor(greedy["outcome"]) == 1).float()
     sem = float(x.std() / len(x) ** 0.5) if len(x) > 1 else 0.0
     return {
         "test": "greedy",

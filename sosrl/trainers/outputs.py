@@ -110,8 +110,11 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> No
         run_dir / "networks.pt",
         {"task": cfg.task, "seed": cfg.seed, "env_steps": result.env_steps},
     )
+    from sosrl.envs.registry import get_task
+
     g = result.greedy
-    score = float(g.success.float().mean() * 100.0)
+    per_run = get_task(cfg.task).score(g)  # box-pushing: 100 on success; self-assembly: R_goal
+    score = float(per_run.float().mean())
     summary = {
         "task": cfg.task,
         "n_agents": cfg.n_agents,
@@ -119,7 +122,9 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> No
         "episodes_per_run": cfg.train.episodes,
         "env_steps": result.env_steps,
         "greedy": {
-            "success_percent": score,
+            "score": score,
+            "score_per_run": [round(float(x), 4) for x in per_run],
+            "success_percent": float(g.success.float().mean() * 100.0),
             "outcome": g.outcome.tolist(),
             "return": [round(float(x), 4) for x in g.returns],
             "length": g.length.tolist(),
@@ -139,7 +144,7 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> No
             for k, v in _flatten(resolved(cfg)).items()
             if isinstance(v, (int, float, str, bool))
         }
-        logger.add_hparams(flat, {"hparam/greedy_success_percent": score}, run_name=".")
+        logger.add_hparams(flat, {"hparam/greedy_score": score}, run_name=".")
         logger.flush()
 
 

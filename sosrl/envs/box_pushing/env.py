@@ -10,7 +10,6 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
 from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import N_ACTIONS, BoxPushingParams, contact_along, step_motion
@@ -18,9 +17,10 @@ from sosrl.envs.box_pushing.observation import observe
 from sosrl.envs.box_pushing.reward import COMPONENTS, reward_and_end
 from sosrl.envs.geometry import wrap_angle
 from sosrl.envs.outcome import Outcome
+from sosrl.envs.worlds import WorldsEnv
 
 
-class BoxPushingEnv(EnvBase):
+class BoxPushingEnv(WorldsEnv):
     """``num_envs`` independent box-pushing worlds of ``n_agents`` agents each.
 
     Keys (``E = num_envs``, ``N = n_agents``, ``F = 9``, or 10 with ``distance_input``):
@@ -191,30 +191,6 @@ class BoxPushingEnv(EnvBase):
         self._components = components
         return self._output(components, outcome, false, false, None)
 
-    def checkpoint_state(self) -> dict:
-        """The worlds' state and the generator's, as plain tensors (for training checkpoints)."""
-        return {
-            "pose": self._pose.clone(),
-            "steps": self._steps.clone(),
-            "region": self._region.clone(),
-            "obs": self._obs.clone(),
-            "components": {k: v.clone() for k, v in self._components.items()},
-            "rng": self.rng.get_state(),
-        }
-
-    def load_checkpoint_state(self, state: dict) -> None:
-        """Restore what :meth:`checkpoint_state` returned; shapes must match this env."""
-        for name in ("pose", "steps", "region", "obs"):
-            current = getattr(self, f"_{name}")
-            if state[name].shape != current.shape:
-                raise ValueError(
-                    f"checkpoint {name} has shape {tuple(state[name].shape)}, "
-                    f"this env {tuple(current.shape)}"
-                )
-            setattr(self, f"_{name}", state[name].to(current.device, current.dtype))
-        self._components = {k: v.to(self.device) for k, v in state["components"].items()}
-        self.rng.set_state(state["rng"])
-
     def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
         """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state.
 
@@ -232,26 +208,6 @@ class BoxPushingEnv(EnvBase):
             scale=scale,
             caption=caption,
         )
-
-    def _reset_proc_data(self, tensordict, tensordict_reset):
-        # _reset returns every world's current data, fresh where "_reset" is set and unchanged
-        # elsewhere, so its output replaces the input wholesale: the base class's masked merge
-        # (a `where` over every entry, the most expensive part of a partial reset) is not needed.
-        # Two things of that merge are kept: worlds not reset keep their done flags and outcome,
-        # and worlds reset must come back not done. Input entries the env does not produce
-        # (e.g. a policy's outputs) are kept as they are, not zeroed.
-        mask = None if tensordict is None else tensordict.pop("_reset", None)
-        if mask is None:
-            return super()._reset_proc_data(tensordict, tensordict_reset)
-        self._complete_done(self.full_done_spec, tensordict_reset)
-        keep = ~mask.reshape(self.num_envs, 1)
-        for key in ("done", "terminated", "truncated"):
-            if key in tensordict.keys():
-                tensordict_reset.set(key, tensordict.get(key) & keep)
-        if ("info", "outcome") in tensordict.keys(True):
-            outcome = torch.where(keep[:, 0], tensordict.get(("info", "outcome")), Outcome.RUNNING)
-            tensordict_reset.set(("info", "outcome"), outcome)
-        return tensordict.update(tensordict_reset)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action"))

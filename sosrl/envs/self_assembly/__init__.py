@@ -1,9 +1,9 @@
-"""T-shape self-assembly (SPEC §3): the batched torch twin's pure functions.
+"""T-shape self-assembly (SPEC §3): agents push a box into a T against a static target.
 
-The TorchRL env around them and the pymunk reference back-end are still to come; the physics,
-observation and reward here are complete and tested.
+:class:`SelfAssemblyEnv` runs either the batched torch twin or the pymunk reference.
 """
 
 from sosrl.envs.self_assembly.config import SelfAssemblyConfig
+from sosrl.envs.self_assembly.env import SelfAssemblyEnv
 
-__all__ = ["SelfAssemblyConfig"]
+__all__ = ["SelfAssemblyConfig", "SelfAssemblyEnv"]

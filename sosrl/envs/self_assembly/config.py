@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 from sosrl.config import check
 
@@ -43,6 +44,8 @@ class SelfAssemblyConfig:
     goal_reward: float = 100.0
     """R_goal = goal_reward · |sin α| · |cos β| on touching the target."""
     max_steps: int = 500
+    backend: Literal["torch", "pymunk"] = "torch"
+    """Physics: the batched torch twin or the pymunk reference (CPU)."""
 
     @property
     def half_extents(self) -> tuple[float, float]:

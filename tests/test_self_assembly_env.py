@@ -1,0 +1,117 @@
+"""SelfAssemblyEnv: specs, both back-ends, and their agreement (SPEC §3)."""
+
+import pytest
+import torch
+from torchrl.envs.utils import RandomPolicy, check_env_specs
+
+from sosrl.envs.self_assembly import SelfAssemblyConfig, SelfAssemblyEnv
+
+
+@pytest.mark.parametrize("backend", ["torch", "pymunk"])
+@pytest.mark.parametrize(("num_envs", "n_agents"), [(1, 1), (6, 4), (3, 12)])
+def test_check_env_specs(backend, num_envs, n_agents):
+    env = SelfAssemblyEnv(num_envs, n_agents, backend=backend, seed=0)
+    check_env_specs(env)
+    assert env.observation_spec["agents", "observation"].shape == (num_envs, n_agents, 29)
+
+
+def drive(a, b, steps, seed=0):
+    """Step both envs with the same random actions (auto-reset); yield both outputs."""
+    g = torch.Generator().manual_seed(seed)
+    ta, tb = a.reset(), b.reset()
+    for _ in range(steps):
+        act = torch.randint(6, (a.num_envs, a.n_agents), generator=g)
+        ta.set(("agents", "action"), act)
+        tb.set(("agents", "action"), act.clone())
+        oa, ta = a.step_and_maybe_reset(ta)
+        ob, tb = b.step_and_maybe_reset(tb)
+        yield oa["next"], ob["next"]
+
+
+def test_backends_agree_in_float64():
+    a = SelfAssemblyEnv(250, 4, backend="torch", dtype=torch.float64, seed=0)
+    b = SelfAssemblyEnv(250, 4, backend="pymunk", dtype=torch.float64, seed=0)
+    episodes, worst = 0, 0.0
+    for na, nb in drive(a, b, 220):
+        assert torch.equal(na["done"], nb["done"])  # same end step
+        assert torch.equal(na["info", "outcome"], nb["info", "outcome"])  # same outcome
+        worst = max(worst, (na["info", "box_pose"] - nb["info", "box_pose"]).abs().max().item())
+        episodes += int(na["done"].sum())
+    assert episodes >= 1000
+    assert worst <= 1e-6
+
+
+def test_float32_twin_agrees_with_pymunk():
+    e = 1000
+    a = SelfAssemblyEnv(e, 4, backend="torch", dtype=torch.float32, seed=0)
+    b = SelfAssemblyEnv(e, 4, backend="pymunk", dtype=torch.float64, seed=0)
+    end_a = torch.full((e,), -1)
+    end_b = torch.full((e,), -1)
+    out_a, out_b = torch.zeros(e, dtype=torch.long), torch.zeros(e, dtype=torch.long)
+    alive, worst = torch.ones(e, dtype=torch.bool), 0.0
+    for t, (na, nb) in enumerate(drive(a, b, 500)):
+        da, db = na["done"][:, 0], nb["done"][:, 0]
+        running = alive & ~da & ~db
+        if running.any():
+            diff = na["info", "box_pose"][running, :2].double() - nb["info", "box_pose"][running, :2]
+            worst = max(worst, diff.abs().max().item())
+        for end, out, d, n in ((end_a, out_a, da, na), (end_b, out_b, db, nb)):
+            new = alive & d & (end < 0)
+            end[new] = t
+            out[new] = n["info", "outcome"][new]
+        alive &= ~(da | db)
+        if not alive.any():
+            break
+    same = ((end_a == end_b) & (out_a == out_b)).double().mean().item()
+    assert same >= 0.995
+    assert worst <= 0.05
+
+
+def test_masked_reset_and_seeding():
+    env = SelfAssemblyEnv(4, 2, backend="pymunk", seed=3)
+    td = env.reset()
+    for _ in range(3):
+        td["agents", "action"] = torch.full((4, 2), 2)
+        td = env.step(td)["next"]
+    before = td.clone()
+    td.set("_reset", torch.tensor([[True], [False], [True], [False]]))
+    after = env.reset(td)
+    assert torch.allclose(after["info", "box_pose"][0], env.params.start_pose)
+    assert torch.equal(after["info", "box_pose"][1], before["info", "box_pose"][1])
+    assert after["info", "velocity"][0].abs().sum() == 0
+    assert after["info", "velocity"][1].abs().sum() > 0
+    a = SelfAssemblyEnv(30, 3, seed=5).reset()["agents", "region"]
+    b = SelfAssemblyEnv(30, 3, seed=5).reset()["agents", "region"]
+    assert torch.equal(a, b)
+
+
+def test_pymunk_needs_the_cpu_and_backends_are_named():
+    with pytest.raises(ValueError, match="backend"):
+        SelfAssemblyEnv(2, 2, backend="box2d")
+    with pytest.raises(ValueError, match="CPU"):
+        SelfAssemblyEnv(2, 2, backend="pymunk", device="cuda")
+    env = SelfAssemblyEnv(2, 2, SelfAssemblyConfig(backend="pymunk"))
+    assert env.backend == "pymunk"
+
+
+def test_trains_on_either_backend(tmp_path):
+    from sosrl.experiment import load_config
+    from sosrl.trainers.iql import train
+
+    for backend in ("torch", "pymunk"):
+        cfg = load_config("self_assembly_quick", [f"env.backend={backend}", "train.runs=2",
+                                                  "train.episodes=3", "env.max_steps=30"])
+        result = train(cfg)
+        assert (result.episodes.count == 3).all()
+        assert result.networks.in_features == 29 and result.networks.hidden == (64, 128)
+
+
+def test_random_rollout_under_transforms():
+    from torchrl.envs import RewardSum, StepCounter, TransformedEnv
+
+    env = TransformedEnv(SelfAssemblyEnv(8, 3, seed=0), StepCounter())
+    env.append_transform(RewardSum(in_keys=[("agents", "reward")],
+                                   out_keys=[("agents", "episode_reward")]))
+    check_env_specs(env)
+    td = env.rollout(50, RandomPolicy(env.action_spec), break_when_any_done=False)
+    assert torch.equal(td["next", "step_count"].squeeze(-1), td["next", "info", "step_count"])
