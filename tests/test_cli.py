@@ -64,8 +64,9 @@ def test_bench_writes_json(tmp_path, capsys):
         for field in ("name", "runs", "agents", "device", "run_steps_per_s"):
             assert field in r, (field, r)
         assert r["agents"] == 2 and r["device"] == "cpu" and r["run_steps_per_s"] > 0
-    envs = [r for r in rows if r["kind"] == "env"]
-    assert [r["num_envs"] for r in envs] == [1, 4]
+    envs = [(r["name"], r["num_envs"]) for r in rows if r["kind"] == "env"]
+    assert envs == [(name, n) for name in ("box_pushing", "self_assembly_torch",
+                                           "self_assembly_pymunk") for n in (1, 4)]
     names = [(r["name"], r["runs"]) for r in rows if r["kind"] == "train"]
     assert names == [("stock_torchrl", 1), ("sosrl", 1), ("floor", 1), ("sosrl", 2), ("floor", 2)]
     assert data["summary_runs"] == 2

@@ -53,7 +53,9 @@ def test_float32_twin_agrees_with_pymunk():
         da, db = na["done"][:, 0], nb["done"][:, 0]
         running = alive & ~da & ~db
         if running.any():
-            diff = na["info", "box_pose"][running, :2].double() - nb["info", "box_pose"][running, :2]
+            diff = (
+                na["info", "box_pose"][running, :2].double() - nb["info", "box_pose"][running, :2]
+            )
             worst = max(worst, diff.abs().max().item())
         for end, out, d, n in ((end_a, out_a, da, na), (end_b, out_b, db, nb)):
             new = alive & d & (end < 0)
@@ -99,8 +101,10 @@ def test_trains_on_either_backend(tmp_path):
     from sosrl.trainers.iql import train
 
     for backend in ("torch", "pymunk"):
-        cfg = load_config("self_assembly_quick", [f"env.backend={backend}", "train.runs=2",
-                                                  "train.episodes=3", "env.max_steps=30"])
+        cfg = load_config(
+            "self_assembly_quick",
+            [f"env.backend={backend}", "train.runs=2", "train.episodes=3", "env.max_steps=30"],
+        )
         result = train(cfg)
         assert (result.episodes.count == 3).all()
         assert result.networks.in_features == 29 and result.networks.hidden == (64, 128)
@@ -110,8 +114,9 @@ def test_random_rollout_under_transforms():
     from torchrl.envs import RewardSum, StepCounter, TransformedEnv
 
     env = TransformedEnv(SelfAssemblyEnv(8, 3, seed=0), StepCounter())
-    env.append_transform(RewardSum(in_keys=[("agents", "reward")],
-                                   out_keys=[("agents", "episode_reward")]))
+    env.append_transform(
+        RewardSum(in_keys=[("agents", "reward")], out_keys=[("agents", "episode_reward")])
+    )
     check_env_specs(env)
     td = env.rollout(50, RandomPolicy(env.action_spec), break_when_any_done=False)
     assert torch.equal(td["next", "step_count"].squeeze(-1), td["next", "info", "step_count"])

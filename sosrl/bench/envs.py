@@ -125,4 +125,82 @@ def bench_box_pushing(
     )
 
 
-ENV_BENCHES: dict[str, Callable[..., EnvBenchResult]] = {"box_pushing": bench_box_pushing}
+def bench_self_assembly(
+    num_envs: int,
+    n_agents: int = 5,
+    device: str = "cpu",
+    min_time: float = 1.0,
+    seed: int = 0,
+    backend: str = "torch",
+) -> EnvBenchResult:
+    """Throughput of :class:`~sosrl.envs.SelfAssemblyEnv` with random actions; "bare" is the
+    physics, observation and reward on plain tensors (torch twin) or the pymunk step alone."""
+    from sosrl.envs.self_assembly import SelfAssemblyEnv
+    from sosrl.envs.self_assembly.dynamics import (
+        apply_pushes,
+        contacts,
+        first_contact,
+        free_motion,
+        pose_at,
+    )
+    from sosrl.envs.self_assembly.observation import observe as sa_observe
+
+    if backend == "pymunk":
+        device = "cpu"
+    gen = torch.Generator().manual_seed(seed)
+    actions = [
+        torch.randint(6, (num_envs, n_agents), generator=gen).to(device) for _ in range(ACTION_POOL)
+    ]
+    env = SelfAssemblyEnv(num_envs, n_agents, backend=backend, device=device, seed=seed)
+    holder = {"td": env.reset()}
+
+    def env_step(i: int) -> None:
+        data = holder["td"]
+        data.set(("agents", "action"), actions[i % ACTION_POOL])
+        _, holder["td"] = env.step_and_maybe_reset(data)
+
+    env_rate = _rate(env_step, num_envs, min_time, device)
+    p, cfg = env.params, env.config
+    state = {
+        "pose": p.start_pose.expand(num_envs, 3).clone(),
+        "vel": torch.zeros(num_envs, 3, dtype=env.dtype, device=env.device),
+    }
+    numpy_actions = [a.cpu().numpy() for a in actions]
+
+    def bare(i: int) -> None:
+        if backend == "pymunk":
+            env._worlds.step(numpy_actions[i % ACTION_POOL])
+            return
+        vel = apply_pushes(p, state["pose"], state["vel"], actions[i % ACTION_POOL])
+        path = free_motion(p, state["pose"], vel)
+        index, wall, target = first_contact(*contacts(p, path))
+        pose = pose_at(path, index)
+        sa_observe(p, pose, vel, cfg.sensor_range, cfg.velocity_scale)
+        done = (wall | target)[:, None]
+        state["pose"] = torch.where(done, p.start_pose, pose)
+        state["vel"] = torch.where(done, 0.0, vel)
+
+    if backend == "pymunk":  # fresh worlds: the env's were stepped far from the start
+        env.reset()
+    bare_rate = _rate(bare, num_envs, min_time, device)
+    return EnvBenchResult(
+        name=f"self_assembly_{backend}",
+        kind="env",
+        num_envs=num_envs,
+        agents=n_agents,
+        device=device,
+        env_steps_per_s=env_rate,
+        bare_steps_per_s=bare_rate,
+        overhead=bare_rate / env_rate,
+    )
+
+
+def _self_assembly_pymunk(num_envs: int, n_agents: int = 5, **kw) -> EnvBenchResult:
+    return bench_self_assembly(num_envs, n_agents, backend="pymunk", **kw)
+
+
+ENV_BENCHES: dict[str, Callable[..., EnvBenchResult]] = {
+    "box_pushing": bench_box_pushing,
+    "self_assembly_torch": bench_self_assembly,
+    "self_assembly_pymunk": _self_assembly_pymunk,
+}

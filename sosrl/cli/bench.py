@@ -95,13 +95,13 @@ def run(args: argparse.Namespace) -> int:
 
 def _env_part(sizes: list[int], args: argparse.Namespace, min_time: float) -> list[dict]:
     rows = []
-    print(f"{'env':<14}{'worlds':>8}{'env-steps/s':>16}{'bare steps/s':>16}{'bare/env':>10}")
+    print(f"{'env':<22}{'worlds':>8}{'env-steps/s':>16}{'bare steps/s':>16}{'bare/env':>10}")
     for name, bench in ENV_BENCHES.items():
         for size in sizes:
             r = bench(size, args.agents, device=args.device, min_time=min_time)
             rows.append(r.to_json())
             print(
-                f"{name:<14}{size:>8}{r.env_steps_per_s:>16,.0f}"
+                f"{name:<22}{size:>8}{r.env_steps_per_s:>16,.0f}"
                 f"{r.bare_steps_per_s:>16,.0f}{r.overhead:>10.2f}"
             )
     print()
