@@ -65,8 +65,11 @@ def test_bench_writes_json(tmp_path, capsys):
             assert field in r, (field, r)
         assert r["agents"] == 2 and r["device"] == "cpu" and r["run_steps_per_s"] > 0
     envs = [(r["name"], r["num_envs"]) for r in rows if r["kind"] == "env"]
-    assert envs == [(name, n) for name in ("box_pushing", "self_assembly_torch",
-                                           "self_assembly_pymunk") for n in (1, 4)]
+    assert envs == [
+        (name, n)
+        for name in ("box_pushing", "self_assembly_torch", "self_assembly_pymunk")
+        for n in (1, 4)
+    ]
     names = [(r["name"], r["runs"]) for r in rows if r["kind"] == "train"]
     assert names == [("stock_torchrl", 1), ("sosrl", 1), ("floor", 1), ("sosrl", 2), ("floor", 2)]
     assert data["summary_runs"] == 2
@@ -121,3 +124,13 @@ def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
     assert main(argv) == 2
     assert "not empty" in capsys.readouterr().err
     assert (run / "networks.pt").read_bytes() == before
+
+
+def test_render_self_assembly(tmp_path, capsys):
+    assert main(["render", "self_assembly", "n_agents=4", "--out", str(tmp_path / "sa.png")]) == 0
+    assert "random" in capsys.readouterr().out
+    assert (
+        main(["render", "self_assembly", "--policy", "heuristic", "--out", str(tmp_path / "x.png")])
+        == 2
+    )
+    assert not (tmp_path / "x.png").exists()

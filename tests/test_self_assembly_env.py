@@ -120,3 +120,23 @@ def test_random_rollout_under_transforms():
     check_env_specs(env)
     td = env.rollout(50, RandomPolicy(env.action_spec), break_when_any_done=False)
     assert torch.equal(td["next", "step_count"].squeeze(-1), td["next", "info", "step_count"])
+
+
+def test_frames_and_traces(tmp_path):
+    from sosrl.envs.drawing import save_png
+    from sosrl.envs.self_assembly.render import render_frame, render_trace
+
+    env = SelfAssemblyEnv(2, 4, seed=0)
+    env.reset()
+    frame = env.render(world=1)
+    assert frame.shape == (800, 800, 3) and frame.dtype.name == "uint8"
+    assert tuple(frame[400, 560]) == (120, 140, 170)  # the target, drawn at its pose
+    cfg = env.config
+    pose = (455.0, 400.0, 1.5708)
+    assert (render_frame(cfg, pose, [0], [-1] * 24) != render_frame(cfg, pose, [0], [1] * 24)).any()
+    td = env.rollout(40, RandomPolicy(env.action_spec))[0]
+    poses = torch.cat((td[:1]["info", "box_pose"], td["next", "info", "box_pose"]))
+    path = save_png(render_trace(cfg, poses, every=2), tmp_path / "trace.png")
+    assert path.read_bytes().startswith(b"\x89PNG")
+    with pytest.raises(ValueError, match="every"):
+        render_trace(cfg, poses, every=0)

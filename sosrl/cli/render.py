@@ -10,10 +10,9 @@ from torchrl.envs.utils import RandomPolicy
 from sosrl.cli.common import add_config_arguments, config_from_args, output_path
 from sosrl.config import ConfigError
 from sosrl.envs.box_pushing.heuristic import HeuristicPolicy
-from sosrl.envs.box_pushing.render import render_trace
 from sosrl.envs.drawing import save_png
 from sosrl.envs.outcome import Outcome
-from sosrl.envs.registry import make_env
+from sosrl.envs.registry import get_task, make_env
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -28,8 +27,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p.add_argument(
         "--policy",
         choices=("heuristic", "random"),
-        default="heuristic",
-        help="who acts: the scripted team (needs n_agents >= 2) or uniform random actions",
+        default=None,
+        help="who acts: box-pushing's scripted team (the default there; needs n_agents >= 2) "
+        "or uniform random actions (the default for self-assembly)",
     )
     p.add_argument("--frame", action="store_true", help="draw the start frame, not an episode")
     p.add_argument("--scale", type=float, default=1.0, help="screen px per world px")
@@ -43,7 +43,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--scale", args.scale, "must be positive")
     if args.every < 1:
         raise ConfigError("--every", args.every, "must be an integer >= 1")
-    if args.policy == "heuristic" and cfg.n_agents < 2:
+    policy_name = args.policy or ("heuristic" if cfg.task == "box_pushing" else "random")
+    if policy_name == "heuristic" and cfg.task != "box_pushing":
+        raise ConfigError("--policy", "heuristic", "the scripted team exists for box_pushing only")
+    if policy_name == "heuristic" and cfg.n_agents < 2:
         raise ConfigError("n_agents", cfg.n_agents, "the heuristic policy needs at least 2")
     env = make_env(cfg.task, 1, cfg.n_agents, cfg.env, seed=cfg.seed)
     td = env.reset()
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"start frame of {cfg.task} (N = {cfg.n_agents}) -> {out}")
         return 0
     torch.manual_seed(cfg.seed)  # RandomPolicy draws from the global generator
-    if args.policy == "heuristic":
+    if policy_name == "heuristic":
         policy = HeuristicPolicy(cfg.env, cfg.n_agents)
     else:
         policy = RandomPolicy(env.action_spec)
@@ -62,8 +65,9 @@ def run(args: argparse.Namespace) -> int:
     )
     outcome = Outcome(int(steps.get(("next", "info", "outcome"))[-1]))
     ret = float(steps.get(("next", "agents", "reward"))[:, 0].sum())
-    caption = f"{args.policy}, N = {cfg.n_agents}: {outcome.name.lower()} after {len(steps)} steps"
+    caption = f"{policy_name}, N = {cfg.n_agents}: {outcome.name.lower()} after {len(steps)} steps"
     regions = steps.get(("next", "agents", "region"))[-1].tolist()
-    save_png(render_trace(cfg.env, poses, regions, args.every, args.scale, caption), out)
+    trace = get_task(cfg.task).render_trace
+    save_png(trace(cfg.env, poses, regions, args.every, args.scale, caption), out)
     print(f"{cfg.task}, {caption}, return {ret:.1f} -> {out}")
     return 0

@@ -26,10 +26,24 @@ class Task:
     score_name: str
     transfer_from_successful: bool
     """Whether transfer tests draw network sets from the runs whose greedy test succeeded."""
+    render_trace: Callable[..., Any]
+    """``(config, poses [T, 3], regions, every, scale, caption) -> [H, W, 3]`` motion trace."""
 
 
 def _box_pushing_score(result: Any) -> torch.Tensor:
     return 100.0 * result.success.float()  # SPEC §4: % of successful episodes
+
+
+def _box_pushing_trace(*args, **kwargs):
+    from sosrl.envs.box_pushing.render import render_trace
+
+    return render_trace(*args, **kwargs)
+
+
+def _self_assembly_trace(*args, **kwargs):
+    from sosrl.envs.self_assembly.render import render_trace
+
+    return render_trace(*args, **kwargs)
 
 
 def _self_assembly_score(result: Any) -> torch.Tensor:
@@ -38,7 +52,13 @@ def _self_assembly_score(result: Any) -> torch.Tensor:
 
 TASKS: dict[str, Task] = {
     "box_pushing": Task(
-        "box_pushing", BoxPushingConfig, BoxPushingEnv, _box_pushing_score, "success %", True
+        "box_pushing",
+        BoxPushingConfig,
+        BoxPushingEnv,
+        _box_pushing_score,
+        "success %",
+        True,
+        _box_pushing_trace,
     ),
     "self_assembly": Task(
         "self_assembly",
@@ -47,6 +67,7 @@ TASKS: dict[str, Task] = {
         _self_assembly_score,
         "R_goal",
         False,
+        _self_assembly_trace,
     ),
 }
 

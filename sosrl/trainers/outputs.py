@@ -149,16 +149,15 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> No
 
 
 def _trajectory(result: TrainResult, cfg: ExperimentConfig):
-    if cfg.task != "box_pushing":
-        return None
-    from sosrl.envs.box_pushing.render import render_trace
+    from sosrl.envs.registry import get_task
 
+    task = get_task(cfg.task)
     g = result.greedy
-    winners = g.success.nonzero().flatten()
-    run = int(winners[0]) if len(winners) else 0
+    scores = task.score(g)
+    run = int(scores.argmax())  # the best greedy episode: a successful one where there is one
     steps = int(g.length[run])
     caption = f"greedy, run {run}, N = {cfg.n_agents}: {_name(int(g.outcome[run]))}, {steps} steps"
-    return render_trace(cfg.env, g.poses[run, : steps + 1], caption=caption)
+    return task.render_trace(cfg.env, g.poses[run, : steps + 1], caption=caption)
 
 
 def _name(code: int) -> str:

@@ -112,6 +112,21 @@ class SelfAssemblyEnv(WorldsEnv):
             pm = state["pymunk"]
             self._worlds.set_state(np.arange(self.num_envs), pm["pose"].numpy(), pm["vel"].numpy())
 
+    def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
+        """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state."""
+        from sosrl.envs.self_assembly.render import render_frame
+
+        if not 0 <= world < self.num_envs:
+            raise IndexError(f"world must be in [0, {self.num_envs}), got {world}")
+        return render_frame(
+            self.config,
+            self._pose[world].cpu(),
+            self._region[world].tolist(),
+            self._obs[world, :24].tolist(),
+            scale=scale,
+            caption=caption,
+        )
+
     def _make_specs(self) -> None:
         e, n, dev, dt = self.num_envs, self.n_agents, self.device, self.dtype
         self.observation_spec = Composite(
