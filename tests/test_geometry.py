@@ -38,7 +38,7 @@ def test_box_sectors_agree_with_sampling():
     target = torch.tensor([560.0, 400.0, 0.3], dtype=torch.float64)
     corners = box_corners(target[None], (30.0, 105.0)).expand(n, 4, 2)
     local = to_box_frame(corners, sensor[:, None, :])
-    vx, vy, tau = box_targets(local, 24, 200.0)
+    vx, vy, tau = box_targets(local[..., 0].T, local[..., 1].T, 24, 200.0)
     exact = sector_hits(vx, vy, tau, sector_matrix(24, vx))
     sampled = sampled_hits(local, 24, 200.0)
     assert not ((sampled == 1) & (exact == 0)).any()  # a sampled point inside proves a hit
@@ -50,8 +50,10 @@ def test_box_sector_cases():
     m = sector_matrix(24, torch.zeros((), dtype=torch.float64))
 
     def hits(cx, cy, angle, a=30.0, b=105.0):
-        corners = box_corners(torch.tensor([[cx, cy, angle]], dtype=torch.float64), (a, b))
-        return sector_hits(*box_targets(corners, 24, 200.0), m)[:, 0].tolist()
+        corners = box_corners(torch.tensor([[cx, cy, angle]], dtype=torch.float64), (a, b))[0]
+        return sector_hits(*box_targets(corners[:, :1], corners[:, 1:], 24, 200.0), m)[
+            :, 0
+        ].tolist()
 
     assert hits(0, 0, 0) == [1.0] * 24  # the sensor inside the box
     assert hits(300, 0, 0) == [0.0] * 24  # out of range: nearest side 270 px away

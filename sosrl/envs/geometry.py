@@ -169,13 +169,13 @@ def disc_targets(
 
 
 def box_targets(
-    local_corners: torch.Tensor, n_sectors: int, radius: float
+    px: torch.Tensor, py: torch.Tensor, n_sectors: int, radius: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sector targets ``(vx, vy, τ)``, each ``[1, E]``, for a convex quadrilateral (a box).
 
     Args:
-        local_corners: ``[E, 4, 2]`` the box's corners in order, in the sensor's frame (sensor
-            centre at the origin, angles from its x-axis).
+        px, py: ``[4, E]`` the box's corners in order, in the sensor's frame (sensor centre at
+            the origin, angles from its x-axis); worlds last, for contiguous arithmetic.
 
     The part of the box within ``R`` of the centre is convex; seen from a centre outside the box
     its directions form an interval (narrower than 180°, holding the direction of the box's
@@ -184,37 +184,35 @@ def box_targets(
     ``h = π/S`` sees the box iff ``v·m_k >= cos(h + γ)``: always when the centre is inside the
     box, never when no point of the box is within ``R``.
     """
-    p = local_corners
-    q = p.roll(-1, dims=-2)  # edge k runs from corner k to corner k + 1
-    centre = p.mean(dim=-2)  # [E, 2]
+    qx, qy = px.roll(-1, dims=0), py.roll(-1, dims=0)  # edge k: corner k to corner k + 1
+    dx, dy = qx - px, qy - py
+    cx, cy = px.mean(dim=0), py.mean(dim=0)  # [E] the box's centre
     # Edge ∩ circle: |p + t(q - p)|² = R², 0 <= t <= 1.
-    d = q - p
-    a = (d * d).sum(-1)
-    b = (p * d).sum(-1)
-    c = (p * p).sum(-1) - radius**2
+    a = dx * dx + dy * dy
+    b = px * dx + py * dy
+    c = px * px + py * py - radius**2
     disc = b * b - a * c
     root = torch.sqrt(disc.clamp_min(0.0))
-    t = torch.stack(((-b - root) / a, (-b + root) / a), dim=-1)  # [E, 4, 2]
-    crossing_ok = (disc >= 0)[..., None] & (t >= 0) & (t <= 1)
-    crossings = p[..., None, :] + t[..., None] * d[..., None, :]  # [E, 4, 2, 2]
-    corner_ok = c <= 0  # corners within R
-    points = torch.cat((p, crossings.flatten(-3, -2)), dim=-2)  # [E, 12, 2]
-    valid = torch.cat((corner_ok, crossing_ok.flatten(-2)), dim=-1)  # [E, 12]
+    xs, ys, oks = [px], [py], [c <= 0]  # corners within R
+    for t in ((-b - root) / a, (-b + root) / a):
+        xs.append(px + t * dx)
+        ys.append(py + t * dy)
+        oks.append((disc >= 0) & (t >= 0) & (t <= 1))
+    x, y, valid = torch.cat(xs), torch.cat(ys), torch.cat(oks)  # [12, E]
     # Angles relative to the direction of the box's centre: no wrap-around for a convex box.
-    ux = centre / torch.linalg.vector_norm(centre, dim=-1, keepdim=True).clamp_min(1e-12)
-    rel = torch.atan2(
-        ux[..., None, 0] * points[..., 1] - ux[..., None, 1] * points[..., 0],
-        (ux[..., None, :] * points).sum(-1),
-    )
-    lo = torch.where(valid, rel, math.inf).amin(-1)
-    hi = torch.where(valid, rel, -math.inf).amax(-1)
-    mid = torch.atan2(ux[..., 1], ux[..., 0]) + 0.5 * (lo + hi)
-    half = 0.5 * (hi - lo)
-    tau = torch.cos(math.pi / n_sectors + half)
-    # The centre inside the box (all edge cross products of one sign): every sector sees it.
-    cross = d[..., 0] * (-p[..., 1]) - d[..., 1] * (-p[..., 0])  # [E, 4]
-    inside = (cross >= 0).all(-1) | (cross <= 0).all(-1)
-    tau = torch.where(valid.any(-1), tau, 2.0)
+    norm = torch.sqrt(cx * cx + cy * cy).clamp_min(1e-12)
+    ux, uy = cx / norm, cy / norm
+    rel = torch.atan2(ux * y - uy * x, ux * x + uy * y)
+    lo = torch.where(valid, rel, math.inf).amin(dim=0)
+    hi = torch.where(valid, rel, -math.inf).amax(dim=0)
+    seen = valid.any(dim=0)
+    mid = torch.atan2(uy, ux) + 0.5 * (lo + hi)
+    tau = torch.cos(math.pi / n_sectors + 0.5 * (hi - lo))
+    # The centre inside the box: the cross products of every edge with the corner → centre
+    # vector share one sign.
+    cross = dx * (-py) - dy * (-px)  # [4, E]
+    inside = (cross >= 0).all(dim=0) | (cross <= 0).all(dim=0)
+    tau = torch.where(seen, tau, 2.0)
     tau = torch.where(inside, -2.0, tau)
-    mid = torch.where(valid.any(-1) | inside, mid, 0.0)
+    mid = torch.where(seen | inside, mid, 0.0)
     return torch.cos(mid)[None], torch.sin(mid)[None], tau[None]

@@ -11,7 +11,6 @@ from sosrl.envs.geometry import (
     box_targets,
     sector_hits,
     sector_matrix,
-    to_box_frame,
     wall_targets,
     wrap_angle,
 )
@@ -40,9 +39,10 @@ def sectors(params: SelfAssemblyParams, pose: torch.Tensor, radius: float) -> to
     cos, sin = torch.cos(theta), torch.sin(theta)
     matrix = sector_matrix(N_SECTORS, pose)
     walls = sector_hits(*wall_targets(x, y, cos, sin, params.world_size, N_SECTORS, radius), matrix)
-    corners = box_corners(params.target_pose[None], params.target_half)  # [1, 4, 2]
-    local = to_box_frame(corners.expand(pose.shape[0], 4, 2), pose[:, None, :])
-    target = sector_hits(*box_targets(local, N_SECTORS, radius), matrix)
+    corners = box_corners(params.target_pose[None], params.target_half)[0]  # [4, 2]
+    wx, wy = corners[:, 0, None] - x, corners[:, 1, None] - y  # [4, E], worlds last
+    lx, ly = cos * wx + sin * wy, cos * wy - sin * wx  # in the moving box's frame
+    target = sector_hits(*box_targets(lx, ly, N_SECTORS, radius), matrix)
     return walls - target * (walls + 1.0)  # target wins: −1; else the wall bit
 
 
