@@ -37,6 +37,9 @@ class PymunkWorlds:
         self.cfg, self.num_envs = cfg, num_envs
         self.space = pm.Space()
         self.space.damping = 1.0  # no damping (SPEC §3)
+        # Every collision is rejected in its begin callback, so the solver never has a contact
+        # to resolve: one iteration instead of ten changes nothing but the time per step.
+        self.space.iterations = 1
         self.space.on_collision(BOX, WALL, begin=self._begin, data={"kind": "wall"})
         self.space.on_collision(BOX, TARGET, begin=self._begin, data={"kind": "target"})
         cols = max(1, math.ceil(math.sqrt(num_envs)))
