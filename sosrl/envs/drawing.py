@@ -98,6 +98,14 @@ class Canvas:
             color = SECTOR_ON if on > 0 else SECTOR_OFF
             self.pg.draw.polygon(self.overlay, color, self.points(xy), width=0 if on > 0 else 1)
 
+    def trace(self, outlines: np.ndarray, path: np.ndarray) -> None:
+        """Box outlines ``[K, 4, 2]`` along a path, light to dark, and the path ``[T, 2]``."""
+        for i, c in enumerate(outlines):
+            shade = 1.0 - 0.75 * i / max(1, len(outlines))
+            color = tuple(int(255 - (255 - v) * (1.0 - shade * 0.8)) for v in TRACE)
+            self.polygon(c, None, color, width=1)
+        self.polyline(path, TRACE, 2)
+
     def text(self, text: str, x: float, y: float, size: int = 16, color: Color = WALL) -> None:
         font = self.pg.font.Font(None, max(8, round(size * max(self.scale, 0.5))))
         self.surface.blit(font.render(text, True, color), self.point(x, y))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import IntEnum
 
+import torch
+
 
 class Outcome(IntEnum):
     """Episode outcome codes as stored in ``("info", "outcome")``.
@@ -17,3 +19,12 @@ class Outcome(IntEnum):
     SUCCESS = 1
     COLLISION = 2
     TIME_LIMIT = 3
+
+
+def outcome_codes(
+    success: torch.Tensor, collided: torch.Tensor, truncated: torch.Tensor
+) -> torch.Tensor:
+    """:class:`Outcome` codes ``[E]`` (long) from the step's flags; a collision wins a tie."""
+    outcome = torch.where(truncated, int(Outcome.TIME_LIMIT), int(Outcome.RUNNING))
+    outcome = torch.where(success, int(Outcome.SUCCESS), outcome)
+    return torch.where(collided, int(Outcome.COLLISION), outcome).long()

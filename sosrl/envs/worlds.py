@@ -1,20 +1,173 @@
-"""What the batched task envs share: partial resets without TorchRL's masked merge."""
+"""The shell the batched task envs share around their pure functions.
+
+Both tasks hold ``E`` worlds of ``N`` agents with the same key layout: a shared observation per
+agent, six pushes, the team reward per agent, done flags, and an ``"info"`` group with the box's
+pose, the step count, the outcome and the weighted reward terms. :class:`WorldsEnv` builds those
+specs and output tensordicts, seeds the env's own generator, resets masked worlds, and handles
+partial resets without TorchRL's masked merge.
+"""
 
 from __future__ import annotations
 
+import abc
+
 import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from sosrl.envs.outcome import Outcome
 
+N_ACTIONS = 6
+
+
+def check_sizes(num_envs: object, n_agents: object, dtype: torch.dtype) -> None:
+    """Clear errors for bad constructor arguments."""
+    for name, value in (("num_envs", num_envs), ("n_agents", n_agents)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if not dtype.is_floating_point:
+        raise ValueError(f"dtype must be a floating dtype, got {dtype}")
+
 
 class WorldsEnv(EnvBase):
     """An ``EnvBase`` over ``num_envs`` independent worlds whose ``_reset`` returns every
-    world's current data: fresh where ``"_reset"`` is set, unchanged elsewhere."""
+    world's current data: fresh where ``"_reset"`` is set, unchanged elsewhere.
+
+    Subclasses set ``self._pose``, ``_steps``, ``_region``, ``_obs``, ``_start_obs`` and
+    ``_components`` and call :meth:`_make_specs`; their ``_step`` ends with :meth:`_output`.
+    """
 
     num_envs: int
+    n_agents: int
     _state_names: tuple[str, ...] = ("pose", "steps", "region", "obs")
     """State tensors ``self._<name>`` that a checkpoint saves."""
+    _extra_info: tuple[str, ...] = ()
+    """Further ``[E, 3]`` state tensors ``self._<name>`` reported under ``"info"``."""
+
+    def _make_specs(self, width: int, components: tuple[str, ...], bounded: bool) -> None:
+        e, n, dev, dt = self.num_envs, self.n_agents, self.device, self.dtype
+        obs = (
+            Bounded(-1.0, 1.0, (e, n, width), device=dev, dtype=dt)
+            if bounded
+            else Unbounded((e, n, width), device=dev, dtype=dt)
+        )
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=obs,
+                region=Categorical(N_ACTIONS, (e, n), device=dev, dtype=torch.long),
+                shape=(e, n),
+            ),
+            info=Composite(
+                box_pose=Unbounded((e, 3), device=dev, dtype=dt),
+                **{name: Unbounded((e, 3), device=dev, dtype=dt) for name in self._extra_info},
+                step_count=Unbounded((e,), device=dev, dtype=torch.long),
+                outcome=Categorical(len(Outcome), (e,), device=dev, dtype=torch.long),
+                **{f"reward_{k}": Unbounded((e,), device=dev, dtype=dt) for k in components},
+                shape=(e,),
+            ),
+            shape=(e,),
+        )
+        self.action_spec = Composite(
+            agents=Composite(
+                action=Categorical(N_ACTIONS, (e, n), device=dev, dtype=torch.long), shape=(e, n)
+            ),
+            shape=(e,),
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded((e, n, 1), device=dev, dtype=dt), shape=(e, n)),
+            shape=(e,),
+        )
+        self.done_spec = Composite(
+            done=Categorical(2, (e, 1), device=dev, dtype=torch.bool),
+            terminated=Categorical(2, (e, 1), device=dev, dtype=torch.bool),
+            truncated=Categorical(2, (e, 1), device=dev, dtype=torch.bool),
+            shape=(e,),
+        )
+
+    _n_sectors: int
+    """How many leading observation entries are sensor sectors (drawn by :meth:`render`)."""
+
+    @abc.abstractmethod
+    def _frame(self, config, pose, regions, sectors, scale: float, caption: str | None):
+        """Draw one world's state: the task's ``render_frame``."""
+
+    def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
+        """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state: walls,
+        obstacles or target, the box, the agents on their regions and the lit sectors."""
+        if not 0 <= world < self.num_envs:
+            raise IndexError(f"world must be in [0, {self.num_envs}), got {world}")
+        sectors = self._obs[world, : self._n_sectors].tolist()
+        return self._frame(
+            self.config,
+            self._pose[world].cpu(),
+            self._region[world].tolist(),
+            sectors,
+            scale=scale,
+            caption=caption,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self.rng.seed()
+        else:
+            self.rng.manual_seed(int(seed))
+
+    def _output(
+        self,
+        outcome: torch.Tensor,
+        terminated: torch.Tensor,
+        truncated: torch.Tensor,
+        reward: torch.Tensor | None,
+    ) -> TensorDictBase:
+        """The output tensordict from the current state (copies, so that a caller editing it in
+        place cannot move the worlds)."""
+        e, n = self.num_envs, self.n_agents
+        agents = {
+            "observation": self._obs[:, None, :].expand(e, n, self._obs.shape[-1]),
+            "region": self._region.clone(),
+        }
+        if reward is not None:
+            agents["reward"] = reward[:, None, None].expand(e, n, 1)
+        info = {f"reward_{k}": v for k, v in self._components.items()}
+        info.update(box_pose=self._pose.clone(), step_count=self._steps.clone(), outcome=outcome)
+        info.update({name: getattr(self, f"_{name}").clone() for name in self._extra_info})
+        return TensorDict(
+            {
+                "agents": TensorDict(agents, batch_size=(e, n), device=self.device),
+                "info": TensorDict(info, batch_size=(e,), device=self.device),
+                "terminated": terminated[:, None],
+                "truncated": truncated[:, None],
+                "done": (terminated | truncated)[:, None],
+            },
+            batch_size=(e,),
+            device=self.device,
+        )
+
+    def _reset_worlds(self, tensordict: TensorDictBase | None) -> torch.Tensor:
+        """Reset the state of the masked worlds (all without a mask); returns the mask ``[E]``.
+
+        Start pose, step count 0, regions drawn anew, the start observation, reward terms 0;
+        worlds not reset keep everything, including the terms of the step that led there.
+        """
+        e, n = self.num_envs, self.n_agents
+        regions = torch.randint(N_ACTIONS, (e, n), generator=self.rng, device=self.device)
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        m = torch.ones(e, dtype=torch.bool, device=self.device) if mask is None else mask.reshape(e)
+        self._pose = torch.where(m[:, None], self.params.start_pose, self._pose)
+        self._steps = torch.where(m, 0, self._steps)
+        self._region = torch.where(m[:, None], regions, self._region)
+        self._obs = torch.where(m[:, None], self._start_obs, self._obs)
+        self._components = {k: torch.where(m, 0.0, v) for k, v in self._components.items()}
+        for name in self._extra_info:  # velocities and the like start at rest
+            setattr(self, f"_{name}", torch.where(m[:, None], 0.0, getattr(self, f"_{name}")))
+        return m
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        self._reset_worlds(tensordict)
+        false = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        outcome = torch.full_like(self._steps, int(Outcome.RUNNING))
+        return self._output(outcome, false, false, None)
 
     def checkpoint_state(self) -> dict:
         """The worlds' state and the generator's, as plain tensors (for training checkpoints)."""

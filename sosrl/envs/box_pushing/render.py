@@ -22,7 +22,6 @@ from sosrl.envs.drawing import (
     BOX_FILL,
     GOAL,
     OBSTACLE,
-    TRACE,
     Canvas,
 )
 from sosrl.envs.geometry import box_corners
@@ -118,11 +117,7 @@ def render_trace(
     draw_layout(canvas, cfg)
     keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
     corners = box_corners(p[keep], cfg.half_extents).numpy()
-    for i, c in enumerate(corners[:-1]):
-        shade = 1.0 - 0.75 * i / max(1, len(corners) - 1)
-        color = tuple(int(255 - (255 - v) * (1.0 - shade * 0.8)) for v in TRACE)
-        canvas.polygon(c, None, color, width=1)
-    canvas.polyline(p[:, :2].numpy(), TRACE, 2)
+    canvas.trace(corners[:-1], p[:, :2].numpy())
     draw_box(canvas, cfg, p[-1])
     draw_agents(canvas, cfg, p[-1], regions)
     if caption:

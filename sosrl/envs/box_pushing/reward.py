@@ -13,7 +13,7 @@ import torch
 from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams
 from sosrl.envs.box_pushing.observation import goal_angle, goal_distance
-from sosrl.envs.outcome import Outcome
+from sosrl.envs.outcome import outcome_codes
 
 COMPONENTS = ("distance", "rotation", "collision", "goal")
 """Names of the reward terms, in the order of the spec's weights w1..w4."""
@@ -68,8 +68,5 @@ def reward_and_end(
     reward = reward + components["collision"] + components["goal"]
     terminated = collided | success
     truncated = ~terminated & (steps_done >= cfg.max_steps)
-    outcome = torch.full_like(steps_done, int(Outcome.RUNNING))
-    outcome = torch.where(truncated, int(Outcome.TIME_LIMIT), outcome)
-    outcome = torch.where(success, int(Outcome.SUCCESS), outcome)
-    outcome = torch.where(collided, int(Outcome.COLLISION), outcome)
+    outcome = outcome_codes(success, collided, truncated)
     return StepResult(components, reward, terminated, truncated, outcome)

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from sosrl.envs.drawing import AGENT, BOX_EDGE, BOX_FILL, TRACE, Canvas
+from sosrl.envs.drawing import AGENT, BOX_EDGE, BOX_FILL, Canvas
 from sosrl.envs.geometry import box_corners, to_world
 from sosrl.envs.self_assembly.config import SelfAssemblyConfig
 from sosrl.envs.self_assembly.dynamics import PUSH_DIRECTIONS, REGION_CENTRES
@@ -107,11 +107,7 @@ def render_trace(
     _layout(canvas, cfg)
     keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
     corners = box_corners(p[keep], cfg.half_extents).numpy()
-    for i, c in enumerate(corners[:-1]):
-        shade = 1.0 - 0.75 * i / max(1, len(corners) - 1)
-        colour = tuple(int(255 - (255 - v) * (1.0 - shade * 0.8)) for v in TRACE)
-        canvas.polygon(c, None, colour, width=1)
-    canvas.polyline(p[:, :2].numpy(), TRACE, 2)
+    canvas.trace(corners[:-1], p[:, :2].numpy())
     _box(canvas, cfg, p[-1])
     _agents(canvas, cfg, p[-1], regions)
     if caption:

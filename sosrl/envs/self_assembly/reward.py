@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from sosrl.envs.outcome import Outcome
+from sosrl.envs.outcome import outcome_codes
 from sosrl.envs.self_assembly.config import SelfAssemblyConfig
 from sosrl.envs.self_assembly.dynamics import SelfAssemblyParams
 from sosrl.envs.self_assembly.observation import alpha_beta
@@ -49,8 +49,5 @@ def reward_and_end(
     reward = reward + components["collision"] + components["goal"]
     terminated = wall | target
     truncated = ~terminated & (steps_done >= cfg.max_steps)
-    outcome = torch.full_like(steps_done, int(Outcome.RUNNING))
-    outcome = torch.where(truncated, int(Outcome.TIME_LIMIT), outcome)
-    outcome = torch.where(success, int(Outcome.SUCCESS), outcome)
-    outcome = torch.where(wall, int(Outcome.COLLISION), outcome)
+    outcome = outcome_codes(success, wall, truncated)
     return components, reward, terminated, truncated, outcome
