@@ -132,18 +132,28 @@ def test_list_valued_grid_keys_make_distinct_cells(tmp_path):
 
 
 def test_study_presets_plan():
-    for name in ("box_pushing_team_sizes", "box_pushing_w_f", "box_pushing_transfer"):
+    for name in (
+        "box_pushing_team_sizes",
+        "box_pushing_w_f",
+        "box_pushing_transfer",
+        "self_assembly_team_sizes",
+        "self_assembly_w_f",
+        "self_assembly_transfer",
+    ):
         study = load_study(name)
         quick, paper = plan(study, "quick", []), plan(study, "paper", [])
         assert 1 <= len(quick) < len(paper)
         assert all(c.config.train.runs == 100 for c in paper)
         assert all(c.config.train.episodes == 16000 for c in paper)
     assert len(plan(load_study("box_pushing_w_f"), "paper", [])) == 50
+    sa = plan(load_study("self_assembly_team_sizes"), "paper", [])
+    assert [c.config.n_agents for c in sa] == list(range(4, 41, 4))
+    assert len(plan(load_study("self_assembly_w_f"), "paper", [])) == 25
 
 
 def test_magic_team_size_bootstrap():
     def cell(n, successes):
-        s = np.array(successes, dtype=bool)
+        s = 100.0 * np.array(successes, dtype=float)
         return CellData(
             f"n_agents={n}", {"n_agents": n}, n, np.zeros((len(s), 1)), {}, s, [], Path(".")
         )

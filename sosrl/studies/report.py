@@ -41,8 +41,9 @@ class CellData:
     """``[runs, episodes]``."""
     components: dict[str, np.ndarray]
     """Each reward term's per-episode sum, ``[runs, episodes]``."""
-    greedy_success: np.ndarray
-    """``[runs]`` bool."""
+    greedy_score: np.ndarray
+    """``[runs]`` each run's greedy-test score, 0–100 (box-pushing: 100 on success; self-assembly:
+    R_goal)."""
     rows: list[dict]
     """The cell's evaluation table."""
     run_dir: Path
@@ -72,7 +73,7 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
                 returns=episodes["returns"],
                 components={k.removeprefix("reward_"): episodes[k] for k in episodes.files
                             if k.startswith("reward_")},
-                greedy_success=np.array(summary["greedy"]["outcome"]) == 1,
+                greedy_score=_greedy_scores(summary),
                 rows=rows,
                 run_dir=run_dir,
             )
@@ -80,6 +81,13 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
     if not cells:
         raise ConfigError("STUDY_DIR", str(study_dir), "no finished cell to report on")
     return record, cells
+
+
+def _greedy_scores(summary: dict) -> np.ndarray:
+    greedy = summary["greedy"]
+    if "score_per_run" in greedy:
+        return np.array(greedy["score_per_run"], dtype=float)
+    return 100.0 * (np.array(greedy["outcome"]) == 1)
 
 
 def _values(run_dir: Path) -> dict[str, Any]:
@@ -114,12 +122,12 @@ def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) ->
     """Best team size by greedy score, with a bootstrap over runs (95 % intervals)."""
     rng = np.random.default_rng(seed)
     sizes = np.array([c.n_agents for c in cells])
-    scores = np.array([100 * c.greedy_success.mean() for c in cells])
+    scores = np.array([c.greedy_score.mean() for c in cells])
     tied = np.flatnonzero(scores == scores.max())
     best = int(tied[0])
     boot_sizes, boot_best = [], []
     for _ in range(n_boot):
-        s = np.array([100 * rng.choice(c.greedy_success, len(c.greedy_success)).mean()
+        s = np.array([rng.choice(c.greedy_score, len(c.greedy_score)).mean()
                       for c in cells])
         winners = np.flatnonzero(s == s.max())
         boot_sizes.append(sizes[int(rng.choice(winners))])  # ties broken at random
@@ -193,7 +201,7 @@ def make_report(study_dir: Path) -> Path:
     # Quality of knowledge against team size.
     summary_rows = []
     for c in cells:
-        x = 100.0 * c.greedy_success
+        x = c.greedy_score
         summary_rows.append(
             {
                 "cell": c.id,
@@ -205,6 +213,21 @@ def make_report(study_dir: Path) -> Path:
             }
         )
     by_cell = {r["cell"]: r for r in summary_rows}
+    # Total, rotation and total-without-rotation reward (the paper's self-assembly figure).
+    if "rotation" in cells[0].components:
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+        for c in cells:
+            rot = c.components["rotation"]
+            for ax, series in zip(axes, (c.returns, rot, c.returns - rot), strict=True):
+                m = series.mean(0)
+                w = max(1, len(m) // 50)
+                ax.plot(np.arange(len(m) - w + 1) + w // 2, _smooth(m, w), label=_label(c.values))
+        for ax, title in zip(axes, ("total reward", "rotation reward",
+                                    "total without rotation reward"), strict=True):
+            ax.set(xlabel="episode", title=title)
+        axes[0].legend(fontsize=7)
+        figures.append(_save(fig, out / "reward_split.png", "Total and rotation reward"))
+
     # Quality of knowledge against team size, and against W_f (SPEC §4).
     views = [("n_agents", "team size N", "Quality of knowledge vs team size",
               "quality_vs_team_size.png", "Quality of knowledge"),
@@ -244,7 +267,7 @@ def make_report(study_dir: Path) -> Path:
                                  (f" ({group})" if len(groups) > 1 else "")))
 
     # A successful greedy trajectory: the best cell's.
-    best = max(cells, key=lambda c: c.greedy_success.mean())
+    best = max(cells, key=lambda c: c.greedy_score.mean())
     if (best.run_dir / "trajectory.png").is_file():
         shutil.copyfile(best.run_dir / "trajectory.png", out / "trajectory.png")
         figures.append(("trajectory.png", f"Greedy trajectory ({best.id})"))
@@ -294,7 +317,7 @@ def _score_figure(plt, cells, by_cell, key: str, xlabel: str, title: str):
         ax.errorbar(xs, [by_cell[c.id]["greedy_score"] for c in group],
                     yerr=[by_cell[c.id]["greedy_sem"] for c in group],
                     marker="o", capsize=3, label=label)
-    ax.set(xlabel=xlabel, ylabel="greedy test success % of runs", title=title, ylim=(-5, 105))
+    ax.set(xlabel=xlabel, ylabel="greedy test score (mean ± SEM over runs)", title=title, ylim=(-5, 105))
     ax.legend(fontsize=8)
     return fig
 
