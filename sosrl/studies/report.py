@@ -254,7 +254,7 @@ def make_report(study_dir: Path) -> Path:
                 label = f"#Tr = {tr}" + (f", {group}" if len(groups) > 1 else "")
                 ax.errorbar([p[0] for p in pts], [p[1] for p in pts], yerr=[p[2] for p in pts],
                             marker="o", capsize=3, label=label)
-        ax.set(xlabel="#Ts (test team size)", ylabel="success % (mean ± SEM over sets)",
+        ax.set(xlabel="#Ts (test team size)", ylabel="score, 0–100 (mean ± SEM over sets)",
                title=f"Transfer across team sizes, noise p = {noise}", ylim=(-5, 105))
         ax.legend(fontsize=7)
         figures.append(_save(fig, out / "transfer_curves.png", "Transfer curves"))
@@ -338,7 +338,7 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
     lines += [
         "## Cells",
         "",
-        "| cell | runs | greedy score % | SEM | final return |",
+        "| cell | runs | greedy score (0–100) | SEM | final return |",
         "|---|---:|---:|---:|---:|",
     ]
     for r in summary_rows:
@@ -353,7 +353,7 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
             "",
             "Best greedy score; 95 % intervals from a bootstrap over runs.",
             "",
-            "| group | team size | 95 % interval | score % | 95 % interval |",
+            "| group | team size | 95 % interval | score | 95 % interval |",
             "|---|---:|---|---:|---|",
         ]
         for label, m in magic.items():
@@ -371,7 +371,7 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
             "",
             "## Transfer",
             "",
-            "| #Tr | #Ts | p | sets × episodes | score % | SEM |",
+            "| #Tr | #Ts | p | sets × episodes | score | SEM |",
             "|---:|---:|---:|---|---:|---:|",
         ]
         for r in sorted(transfer, key=lambda r: (r["noise"], r["trained"], r["tested"])):
