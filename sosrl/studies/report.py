@@ -71,8 +71,11 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
                 values=_values(run_dir),
                 n_agents=cfg.n_agents,
                 returns=episodes["returns"],
-                components={k.removeprefix("reward_"): episodes[k] for k in episodes.files
-                            if k.startswith("reward_")},
+                components={
+                    k.removeprefix("reward_"): episodes[k]
+                    for k in episodes.files
+                    if k.startswith("reward_")
+                },
                 greedy_score=_greedy_scores(summary),
                 rows=rows,
                 run_dir=run_dir,
@@ -127,8 +130,7 @@ def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) ->
     best = int(tied[0])
     boot_sizes, boot_best = [], []
     for _ in range(n_boot):
-        s = np.array([rng.choice(c.greedy_score, len(c.greedy_score)).mean()
-                      for c in cells])
+        s = np.array([rng.choice(c.greedy_score, len(c.greedy_score)).mean() for c in cells])
         winners = np.flatnonzero(s == s.max())
         boot_sizes.append(sizes[int(rng.choice(winners))])  # ties broken at random
         boot_best.append(s.max())
@@ -222,17 +224,24 @@ def make_report(study_dir: Path) -> Path:
                 m = series.mean(0)
                 w = max(1, len(m) // 50)
                 ax.plot(np.arange(len(m) - w + 1) + w // 2, _smooth(m, w), label=_label(c.values))
-        for ax, title in zip(axes, ("total reward", "rotation reward",
-                                    "total without rotation reward"), strict=True):
+        for ax, title in zip(
+            axes, ("total reward", "rotation reward", "total without rotation reward"), strict=True
+        ):
             ax.set(xlabel="episode", title=title)
         axes[0].legend(fontsize=7)
         figures.append(_save(fig, out / "reward_split.png", "Total and rotation reward"))
 
     # Quality of knowledge against team size, and against W_f (SPEC §4).
-    views = [("n_agents", "team size N", "Quality of knowledge vs team size",
-              "quality_vs_team_size.png", "Quality of knowledge"),
-             ("env.w_f", "W_f", "Rotation-reward sensitivity", "w_f_sensitivity.png",
-              "W_f sensitivity")]
+    views = [
+        (
+            "n_agents",
+            "team size N",
+            "Quality of knowledge vs team size",
+            "quality_vs_team_size.png",
+            "Quality of knowledge",
+        ),
+        ("env.w_f", "W_f", "Rotation-reward sensitivity", "w_f_sensitivity.png", "W_f sensitivity"),
+    ]
     for key, xlabel, title, name, caption in views:
         if key in grid_keys:
             fig = _score_figure(plt, cells, by_cell, key, xlabel, title)
@@ -249,22 +258,43 @@ def make_report(study_dir: Path) -> Path:
         for group in groups:
             rows = [r for r in at if group_of[r["cell"]] == group]
             for tr in sorted({r["trained"] for r in rows}):
-                pts = sorted((r["tested"], r["score_mean"], r["score_sem"]) for r in rows
-                             if r["trained"] == tr)
+                pts = sorted(
+                    (r["tested"], r["score_mean"], r["score_sem"])
+                    for r in rows
+                    if r["trained"] == tr
+                )
                 label = f"#Tr = {tr}" + (f", {group}" if len(groups) > 1 else "")
-                ax.errorbar([p[0] for p in pts], [p[1] for p in pts], yerr=[p[2] for p in pts],
-                            marker="o", capsize=3, label=label)
-        ax.set(xlabel="#Ts (test team size)", ylabel="score, 0–100 (mean ± SEM over sets)",
-               title=f"Transfer across team sizes, noise p = {noise}", ylim=(-5, 105))
+                ax.errorbar(
+                    [p[0] for p in pts],
+                    [p[1] for p in pts],
+                    yerr=[p[2] for p in pts],
+                    marker="o",
+                    capsize=3,
+                    label=label,
+                )
+        ax.set(
+            xlabel="#Ts (test team size)",
+            ylabel="score, 0–100 (mean ± SEM over sets)",
+            title=f"Transfer across team sizes, noise p = {noise}",
+            ylim=(-5, 105),
+        )
         ax.legend(fontsize=7)
         figures.append(_save(fig, out / "transfer_curves.png", "Transfer curves"))
         for i, group in enumerate(groups):
             rows = [r for r in at if group_of[r["cell"]] == group]
             name = "transfer_heatmap.png" if len(groups) == 1 else f"transfer_heatmap_{i}.png"
-            fig = _heatmap(plt, rows, f"Transfer score (%), p = {noise}" +
-                           (f", {group}" if len(groups) > 1 else ""))
-            figures.append(_save(fig, out / name, "Transfer heat map" +
-                                 (f" ({group})" if len(groups) > 1 else "")))
+            fig = _heatmap(
+                plt,
+                rows,
+                f"Transfer score (%), p = {noise}" + (f", {group}" if len(groups) > 1 else ""),
+            )
+            figures.append(
+                _save(
+                    fig,
+                    out / name,
+                    "Transfer heat map" + (f" ({group})" if len(groups) > 1 else ""),
+                )
+            )
 
     # A successful greedy trajectory: the best cell's.
     best = max(cells, key=lambda c: c.greedy_score.mean())
@@ -301,8 +331,15 @@ def _heatmap(plt, rows: list[dict], title: str):
     for i in range(len(trained)):
         for j in range(len(tested)):
             if not np.isnan(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.0f}", ha="center", va="center", fontsize=7,
-                        color="white" if grid[i, j] < 60 else "black")
+                ax.text(
+                    j,
+                    i,
+                    f"{grid[i, j]:.0f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if grid[i, j] < 60 else "black",
+                )
     ax.set(xlabel="#Ts", ylabel="#Tr", title=title)
     fig.colorbar(im, ax=ax)
     return fig
@@ -314,10 +351,20 @@ def _score_figure(plt, cells, by_cell, key: str, xlabel: str, title: str):
     for label, group in _groups(cells, key).items():
         group = sorted(group, key=lambda c: c.values[key])
         xs = [c.values[key] if key == "n_agents" else str(c.values[key]) for c in group]
-        ax.errorbar(xs, [by_cell[c.id]["greedy_score"] for c in group],
-                    yerr=[by_cell[c.id]["greedy_sem"] for c in group],
-                    marker="o", capsize=3, label=label)
-    ax.set(xlabel=xlabel, ylabel="greedy test score (mean ± SEM over runs)", title=title, ylim=(-5, 105))
+        ax.errorbar(
+            xs,
+            [by_cell[c.id]["greedy_score"] for c in group],
+            yerr=[by_cell[c.id]["greedy_sem"] for c in group],
+            marker="o",
+            capsize=3,
+            label=label,
+        )
+    ax.set(
+        xlabel=xlabel,
+        ylabel="greedy test score (mean ± SEM over runs)",
+        title=title,
+        ylim=(-5, 105),
+    )
     ax.legend(fontsize=8)
     return fig
 
@@ -364,8 +411,11 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
                 f"{slo:.1f}–{shi:.1f} |"
             )
     if no_sets:
-        lines += ["", "No transfer test for " + ", ".join(no_sets) + ": no run there passed "
-                  "its greedy test, so no network set qualified (SPEC §4)."]
+        lines += [
+            "",
+            "No transfer test for " + ", ".join(no_sets) + ": no run there passed "
+            "its greedy test, so no network set qualified (SPEC §4).",
+        ]
     if transfer:
         lines += [
             "",
