@@ -64,6 +64,38 @@ def _rate(step: Callable[[int], None], num_envs: int, min_time: float, device: s
                 return n * num_envs / elapsed
 
 
+def _action_pool(num_envs: int, n_agents: int, device: str, seed: int) -> list[torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    return [
+        torch.randint(6, (num_envs, n_agents), generator=gen).to(device) for _ in range(ACTION_POOL)
+    ]
+
+
+def _env_rate(env, actions: list[torch.Tensor], min_time: float, device: str) -> float:
+    """Env-steps/s of ``env`` stepped as a collector does, cycling ``actions``."""
+    holder = {"td": env.reset()}
+
+    def env_step(i: int) -> None:
+        data = holder["td"]
+        data.set(("agents", "action"), actions[i % ACTION_POOL])
+        _, holder["td"] = env.step_and_maybe_reset(data)
+
+    return _rate(env_step, env.num_envs, min_time, device)
+
+
+def _result(name: str, env, device: str, env_rate: float, bare_rate: float) -> EnvBenchResult:
+    return EnvBenchResult(
+        name=name,
+        kind="env",
+        num_envs=env.num_envs,
+        agents=env.n_agents,
+        device=device,
+        env_steps_per_s=env_rate,
+        bare_steps_per_s=bare_rate,
+        overhead=bare_rate / env_rate,
+    )
+
+
 def _bare_box_pushing(
     cfg: BoxPushingConfig, params: BoxPushingParams, actions: list[torch.Tensor]
 ) -> Callable[[int], None]:
@@ -97,32 +129,11 @@ def bench_box_pushing(
     seed: int = 0,
 ) -> EnvBenchResult:
     """Throughput of :class:`~sosrl.envs.BoxPushingEnv` with random actions."""
-    gen = torch.Generator().manual_seed(seed)
-    actions = [
-        torch.randint(6, (num_envs, n_agents), generator=gen).to(device) for _ in range(ACTION_POOL)
-    ]
+    actions = _action_pool(num_envs, n_agents, device, seed)
     env = BoxPushingEnv(num_envs, n_agents, device=device, seed=seed)
-    td = env.reset()
-    holder = {"td": td}
-
-    def env_step(i: int) -> None:
-        data = holder["td"]
-        data.set(("agents", "action"), actions[i % ACTION_POOL])
-        _, holder["td"] = env.step_and_maybe_reset(data)
-
-    env_rate = _rate(env_step, num_envs, min_time, device)
+    env_rate = _env_rate(env, actions, min_time, device)
     bare = _bare_box_pushing(env.config, env.params, actions)
-    bare_rate = _rate(bare, num_envs, min_time, device)
-    return EnvBenchResult(
-        name="box_pushing",
-        kind="env",
-        num_envs=num_envs,
-        agents=n_agents,
-        device=device,
-        env_steps_per_s=env_rate,
-        bare_steps_per_s=bare_rate,
-        overhead=bare_rate / env_rate,
-    )
+    return _result("box_pushing", env, device, env_rate, _rate(bare, num_envs, min_time, device))
 
 
 def bench_self_assembly(
@@ -147,19 +158,9 @@ def bench_self_assembly(
 
     if backend == "pymunk":
         device = "cpu"
-    gen = torch.Generator().manual_seed(seed)
-    actions = [
-        torch.randint(6, (num_envs, n_agents), generator=gen).to(device) for _ in range(ACTION_POOL)
-    ]
+    actions = _action_pool(num_envs, n_agents, device, seed)
     env = SelfAssemblyEnv(num_envs, n_agents, backend=backend, device=device, seed=seed)
-    holder = {"td": env.reset()}
-
-    def env_step(i: int) -> None:
-        data = holder["td"]
-        data.set(("agents", "action"), actions[i % ACTION_POOL])
-        _, holder["td"] = env.step_and_maybe_reset(data)
-
-    env_rate = _rate(env_step, num_envs, min_time, device)
+    env_rate = _env_rate(env, actions, min_time, device)
     p, cfg = env.params, env.config
     state = {
         "pose": p.start_pose.expand(num_envs, 3).clone(),
@@ -183,16 +184,7 @@ def bench_self_assembly(
     if backend == "pymunk":  # fresh worlds: the env's were stepped far from the start
         env.reset()
     bare_rate = _rate(bare, num_envs, min_time, device)
-    return EnvBenchResult(
-        name=f"self_assembly_{backend}",
-        kind="env",
-        num_envs=num_envs,
-        agents=n_agents,
-        device=device,
-        env_steps_per_s=env_rate,
-        bare_steps_per_s=bare_rate,
-        overhead=bare_rate / env_rate,
-    )
+    return _result(f"self_assembly_{backend}", env, device, env_rate, bare_rate)
 
 
 def _self_assembly_pymunk(num_envs: int, n_agents: int = 5, **kw) -> EnvBenchResult:

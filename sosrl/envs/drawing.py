@@ -98,13 +98,26 @@ class Canvas:
             color = SECTOR_ON if on > 0 else SECTOR_OFF
             self.pg.draw.polygon(self.overlay, color, self.points(xy), width=0 if on > 0 else 1)
 
-    def trace(self, outlines: np.ndarray, path: np.ndarray) -> None:
-        """Box outlines ``[K, 4, 2]`` along a path, light to dark, and the path ``[T, 2]``."""
+    def trace(self, poses: Any, half_extents: tuple[float, float], every: int) -> Any:
+        """A box's outline at every ``every``-th pose ``[T, 3]`` (the first and last always),
+        light to dark, and its centre's path; returns the last pose ``[3]`` (float64 tensor)."""
+        import torch
+
+        from sosrl.envs.geometry import box_corners
+
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        p = torch.as_tensor(poses, dtype=torch.float64).reshape(-1, 3)
+        if p.shape[0] == 0:
+            raise ValueError("render_trace needs at least one pose")
+        keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
+        outlines = box_corners(p[keep], half_extents).numpy()[:-1]
         for i, c in enumerate(outlines):
             shade = 1.0 - 0.75 * i / max(1, len(outlines))
             color = tuple(int(255 - (255 - v) * (1.0 - shade * 0.8)) for v in TRACE)
             self.polygon(c, None, color, width=1)
-        self.polyline(path, TRACE, 2)
+        self.polyline(p[:, :2].numpy(), TRACE, 2)
+        return p[-1]
 
     def text(self, text: str, x: float, y: float, size: int = 16, color: Color = WALL) -> None:
         font = self.pg.font.Font(None, max(8, round(size * max(self.scale, 0.5))))

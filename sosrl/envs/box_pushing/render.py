@@ -108,18 +108,11 @@ def render_trace(
     Every ``every``-th pose is outlined (the first and last always), shading from light to dark;
     the centre's path is drawn as a line, the last pose filled with the agents on it.
     """
-    if every < 1:
-        raise ValueError(f"every must be >= 1, got {every}")
-    p = _pose_tensor(poses)
-    if p.shape[0] == 0:
-        raise ValueError("render_trace needs at least one pose")
     canvas = Canvas(*cfg.world_size, scale=scale)
     draw_layout(canvas, cfg)
-    keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
-    corners = box_corners(p[keep], cfg.half_extents).numpy()
-    canvas.trace(corners[:-1], p[:, :2].numpy())
-    draw_box(canvas, cfg, p[-1])
-    draw_agents(canvas, cfg, p[-1], regions)
+    last = canvas.trace(poses, cfg.half_extents, every)
+    draw_box(canvas, cfg, last)
+    draw_agents(canvas, cfg, last, regions)
     if caption:
         canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
     return canvas.array()

@@ -98,18 +98,11 @@ def render_trace(
     caption: str | None = None,
 ) -> np.ndarray:
     """Outlines of the moving box at ``poses`` ``[T, 3]``, light to dark, the last one filled."""
-    if every < 1:
-        raise ValueError(f"every must be >= 1, got {every}")
-    p = _pose(poses)
-    if p.shape[0] == 0:
-        raise ValueError("render_trace needs at least one pose")
     canvas = Canvas(*cfg.world_size, scale=scale)
     _layout(canvas, cfg)
-    keep = sorted({*range(0, p.shape[0], every), p.shape[0] - 1})
-    corners = box_corners(p[keep], cfg.half_extents).numpy()
-    canvas.trace(corners[:-1], p[:, :2].numpy())
-    _box(canvas, cfg, p[-1])
-    _agents(canvas, cfg, p[-1], regions)
+    last = canvas.trace(poses, cfg.half_extents, every)
+    _box(canvas, cfg, last)
+    _agents(canvas, cfg, last, regions)
     if caption:
         canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
     return canvas.array()
