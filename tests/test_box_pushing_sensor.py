@@ -11,7 +11,7 @@ from sosrl.envs.box_pushing.observation import goal_angle, observe, sensor
 
 
 def bits(cfg, p):
-    return sensor(params64(cfg), p, cfg.sensor_range)[:, 0].tolist()
+    return sensor(params64(cfg), p, cfg.sensor_range)[0].tolist()
 
 
 def test_nothing_in_range():
@@ -77,7 +77,7 @@ def brute_force(cfg, poses, n_radial=40, n_angular=24):
     hit = (px <= 0) | (px >= width) | (py <= 0) | (py >= height)
     for ox, oy, rad in cfg.obstacles:
         hit |= (px - ox) ** 2 + (py - oy) ** 2 <= rad**2
-    return hit.any(-1).reshape(e, 8, n_angular).any(-1).T.double()  # [8, E]
+    return hit.any(-1).reshape(e, 8, n_angular).any(-1).double()  # [E, 8]
 
 
 def test_agrees_with_sampling_on_random_poses():

@@ -4,7 +4,14 @@ import math
 
 import torch
 
-from sosrl.envs.geometry import box_corners, box_targets, sector_hits, sector_matrix, to_box_frame
+from sosrl.envs.geometry import (
+    box_corners,
+    box_targets,
+    sector_hits,
+    sector_matrix,
+    to_box_frame,
+    wall_targets,
+)
 
 
 def sampled_hits(corners_local, n_sectors, radius, n_radial=50, n_angular=20):
@@ -21,7 +28,7 @@ def sampled_hits(corners_local, n_sectors, radius, n_radial=50, n_angular=20):
     edge = q - p
     cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]  # [E, A, R, 4]
     inside = (cross >= 0).all(-1) | (cross <= 0).all(-1)
-    return inside.any(-1).reshape(e, n_sectors, n_angular).any(-1).T.double()  # [S, E]
+    return inside.any(-1).reshape(e, n_sectors, n_angular).any(-1).double()  # [E, S]
 
 
 def test_box_sectors_agree_with_sampling():
@@ -51,9 +58,7 @@ def test_box_sector_cases():
 
     def hits(cx, cy, angle, a=30.0, b=105.0):
         corners = box_corners(torch.tensor([[cx, cy, angle]], dtype=torch.float64), (a, b))[0]
-        return sector_hits(*box_targets(corners[:, :1], corners[:, 1:], 24, 200.0), m)[
-            :, 0
-        ].tolist()
+        return sector_hits(*box_targets(corners[:, :1], corners[:, 1:], 24, 200.0), m)[0].tolist()
 
     assert hits(0, 0, 0) == [1.0] * 24  # the sensor inside the box
     assert hits(300, 0, 0) == [0.0] * 24  # out of range: nearest side 270 px away
@@ -62,3 +67,18 @@ def test_box_sector_cases():
     lit = [k for k, v in enumerate(ahead) if v]
     # Corners at (120, ±105) are within 200 px: half-angle atan(105/120) = 41.2 degrees.
     assert lit == [0, 1, 2, 21, 22, 23]
+
+
+def test_nearest_walls_light_the_same_sectors_as_all_four():
+    g = torch.Generator().manual_seed(1)
+    n = 4000
+    x, y = torch.rand(2, n, generator=g, dtype=torch.float64) * torch.tensor([[800.0], [600.0]])
+    theta = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
+    cos, sin = torch.cos(theta), torch.sin(theta)
+    m = sector_matrix(24, x)
+    args = (x, y, cos, sin, (800.0, 600.0), 24, 250.0)
+    nearest = wall_targets(*args)
+    assert nearest[0].shape == (2, n)  # the world is at least 2R in both directions
+    four = sector_hits(*wall_targets(*args, all_walls=True), m)
+    assert torch.equal(sector_hits(*nearest, m), four)
+    assert 0.05 < four.mean() < 0.95

@@ -6,17 +6,26 @@ import pytest
 import torch
 
 from sosrl.config import ConfigError, from_dict
+from sosrl.envs.geometry import sector_hits, sector_matrix, wall_targets
 from sosrl.envs.self_assembly import SelfAssemblyConfig
 from sosrl.envs.self_assembly.dynamics import (
     SelfAssemblyParams,
     apply_pushes,
     boxes_overlap,
     contacts,
+    exact_contacts,
     first_contact,
     free_motion,
+    near_contact,
     pose_at,
 )
-from sosrl.envs.self_assembly.observation import alpha_beta, observe
+from sosrl.envs.self_assembly.observation import (
+    alpha_beta,
+    observe,
+    sectors,
+    sees_target,
+    target_sectors,
+)
 from sosrl.envs.self_assembly.reward import goal_reward, reward_and_end
 
 CFG = SelfAssemblyConfig()
@@ -161,3 +170,34 @@ def test_config_errors():
         from_dict(SelfAssemblyConfig, {"substeps": 0}, prefix="env")
     with pytest.raises(ConfigError, match="box_start"):
         from_dict(SelfAssemblyConfig, {"box_start": [10, 400, 0]}, prefix="env")
+
+
+def random_states(n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    u = torch.rand(n, 5, generator=g, dtype=torch.float64)
+    poses = torch.stack((80 + u[:, 0] * 640, 80 + u[:, 1] * 640, u[:, 2] * 2 * math.pi), -1)
+    vel = torch.stack((u[:, 3] * 200 - 100, u[:, 4] * 200 - 100, u[:, 3] - 0.5), -1)
+    return poses, vel
+
+
+def test_broad_phase_contacts_equal_the_exact_test_everywhere():
+    poses, vel = random_states(5000)
+    path = free_motion(P, poses, vel)
+    exact = exact_contacts(P, path)
+    assert torch.equal(torch.stack(contacts(P, path)), torch.stack(exact))
+    near = near_contact(P, path)
+    touched = (exact[0] + exact[1]).amax(0) > 0
+    assert not (touched & ~near).any()  # the broad phase never drops a contact
+    assert 0.05 < touched.double().mean() < near.double().mean() < 0.95
+
+
+def test_target_sectors_broad_phase_equals_every_world_computed():
+    poses, _ = random_states(5000, seed=1)
+    x, y, theta = poses.unbind(-1)
+    m = sector_matrix(24, x)
+    walls = sector_hits(*wall_targets(x, y, theta.cos(), theta.sin(), CFG.world_size, 24, 200.0), m)
+    target = target_sectors(P, x, y, theta.cos(), theta.sin(), 200.0, m)
+    assert torch.equal(sectors(P, poses, 200.0), walls - target * (walls + 1.0))
+    seen = target.amax(-1) > 0
+    assert not (seen & ~sees_target(P, x, y, 200.0)).any()
+    assert 0.05 < seen.double().mean() < 0.95

@@ -17,6 +17,8 @@ import math
 
 import torch
 
+from sosrl.envs.masks import above_zero, at_least_zero, blend
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -94,15 +96,17 @@ def sector_matrix(n_sectors: int, like: torch.Tensor) -> torch.Tensor:
 def sector_hits(
     vx: torch.Tensor, vy: torch.Tensor, threshold: torch.Tensor, matrix: torch.Tensor
 ) -> torch.Tensor:
-    """Which sectors see any of ``T`` targets: ``[T, E]`` each → ``[S, E]`` floats in {0, 1}.
+    """Which sectors see any of ``T`` targets: ``[T, E]`` each → ``[E, S]`` floats in {0, 1}.
 
     A target is a box-frame vector ``v`` and a threshold ``τ``: it lies in sector ``k`` when
     ``v·m_k >= τ``, ``m_k`` the sector's unit mid-direction (see :func:`wall_targets` and
-    :func:`disc_targets` for the exact thresholds). ``matrix`` is :func:`sector_matrix`. Worlds
-    stay the last, contiguous dimension, and one matrix product scores all pairs at once.
+    :func:`disc_targets` for the exact thresholds). ``matrix`` is :func:`sector_matrix`. The
+    inputs keep worlds last and contiguous for their arithmetic; one matrix product scores all
+    pairs at once and hands the result back worlds first, the layout of an observation, so no
+    transposing copy is needed.
     """
-    score = matrix @ torch.stack((vx, vy, threshold), dim=1)  # [S, 3] @ [T, 3, E] → [T, S, E]
-    best = score.amax(dim=0)  # [S, E]
+    targets = torch.stack((vx, vy, threshold), dim=-1)  # [T, E, 3]
+    best = (targets @ matrix.T).amax(dim=0)  # [T, E, 3] @ [3, S] → [T, E, S] → [E, S]
     return (best.sign() + 1.0).clamp_max(1.0)  # 1 where best >= 0, else 0
 
 
@@ -114,23 +118,38 @@ def wall_targets(
     world_size: tuple[float, float],
     n_sectors: int,
     radius: float,
+    *,
+    all_walls: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Sector targets ``(vx, vy, τ)``, each ``[4, E]``, for the walls of the world.
+    """Sector targets ``(vx, vy, τ)``, each ``[W, E]``, for the walls of the world.
 
     Walls: right (x >= W), left (x <= 0), top (y >= H), bottom (y <= 0); ``v`` is a wall's
     outward normal in the box frame of the poses ``(x, y, θ)`` ``[E]`` (given as cos, sin).
     The disc of radius ``R`` around the centre meets a wall at distance ``d`` in the directions
     within ``β = arccos(d/R)`` of its normal, so the sector of half-width ``h = π/S`` around
     ``m_k`` sees it iff ``v·m_k >= cos(h + β)`` (never when ``d > R``, always when ``h + β >= π``).
+
+    When the world is at least ``2R`` wide and high, a centre inside it is within ``R`` of at
+    most one wall of each pair, the nearer one, so only those two are returned (``W = 2``:
+    the nearer of right / left, then of top / bottom); otherwise, or with ``all_walls``, all
+    four (``W = 4``). Both give the same sector hits.
     """
     width, height = world_size
-    vx = torch.stack((cos, -cos, sin, -sin))
-    vy = torch.stack((-sin, sin, cos, -cos))
-    g = torch.stack((width - x, x, height - y, y)) / radius  # [4, E]
     half = math.pi / n_sectors
+    if not all_walls and min(width, height) >= 2.0 * radius:
+        # +1 for the right (top) wall, −1 for the left (bottom) one: its normal's sign.
+        side_x = at_least_zero(x - 0.5 * width) * 2.0 - 1.0
+        side_y = at_least_zero(y - 0.5 * height) * 2.0 - 1.0
+        vx = torch.stack((side_x * cos, side_y * sin))
+        vy = torch.stack((-side_x * sin, side_y * cos))
+        g = torch.stack((torch.minimum(x, width - x), torch.minimum(y, height - y))) / radius
+    else:
+        vx = torch.stack((cos, -cos, sin, -sin))
+        vy = torch.stack((-sin, sin, cos, -cos))
+        g = torch.stack((width - x, x, height - y, y)) / radius  # [4, E]
     tau = g * math.cos(half) - torch.sqrt((1.0 - g * g).clamp_min(0.0)) * math.sin(half)
-    tau = torch.where(g > 1.0, 2.0, tau)
-    tau = torch.where(g <= -math.cos(half), -2.0, tau)
+    tau = blend(above_zero(g - 1.0), 2.0, tau)
+    tau = blend(at_least_zero(-math.cos(half) - g), -2.0, tau)
     return vx, vy, tau
 
 
@@ -187,32 +206,34 @@ def box_targets(
     qx, qy = px.roll(-1, dims=0), py.roll(-1, dims=0)  # edge k: corner k to corner k + 1
     dx, dy = qx - px, qy - py
     cx, cy = px.mean(dim=0), py.mean(dim=0)  # [E] the box's centre
-    # Edge ∩ circle: |p + t(q - p)|² = R², 0 <= t <= 1.
+    # Edge ∩ circle: |p + t(q - p)|² = R², 0 <= t <= 1. Conditions are float masks in {0, 1}
+    # (see sosrl.envs.masks: comparisons are slow on the CPU).
     a = dx * dx + dy * dy
     b = px * dx + py * dy
     c = px * px + py * py - radius**2
     disc = b * b - a * c
     root = torch.sqrt(disc.clamp_min(0.0))
-    xs, ys, oks = [px], [py], [c <= 0]  # corners within R
+    xs, ys, oks = [px], [py], [at_least_zero(-c)]  # corners within R
     for t in ((-b - root) / a, (-b + root) / a):
         xs.append(px + t * dx)
         ys.append(py + t * dy)
-        oks.append((disc >= 0) & (t >= 0) & (t <= 1))
+        oks.append(at_least_zero(torch.minimum(torch.minimum(disc, t), 1.0 - t)))
     x, y, valid = torch.cat(xs), torch.cat(ys), torch.cat(oks)  # [12, E]
     # Angles relative to the direction of the box's centre: no wrap-around for a convex box.
     norm = torch.sqrt(cx * cx + cy * cy).clamp_min(1e-12)
     ux, uy = cx / norm, cy / norm
-    rel = torch.atan2(ux * y - uy * x, ux * x + uy * y)
-    lo = torch.where(valid, rel, math.inf).amin(dim=0)
-    hi = torch.where(valid, rel, -math.inf).amax(dim=0)
-    seen = valid.any(dim=0)
+    rel = torch.atan2(ux * y - uy * x, ux * x + uy * y)  # in [-π, π]
+    # Invalid points are pushed out of [-π, π] (by 8) so that they never set an end.
+    lo = torch.addcmul(rel, valid - 1.0, rel.new_tensor(-8.0)).amin(dim=0)
+    hi = torch.addcmul(rel, valid - 1.0, rel.new_tensor(8.0)).amax(dim=0)
+    seen = valid.amax(dim=0)
     mid = torch.atan2(uy, ux) + 0.5 * (lo + hi)
     tau = torch.cos(math.pi / n_sectors + 0.5 * (hi - lo))
     # The centre inside the box: the cross products of every edge with the corner → centre
     # vector share one sign.
-    cross = dx * (-py) - dy * (-px)  # [4, E]
-    inside = (cross >= 0).all(dim=0) | (cross <= 0).all(dim=0)
-    tau = torch.where(seen, tau, 2.0)
-    tau = torch.where(inside, -2.0, tau)
-    mid = torch.where(seen | inside, mid, 0.0)
+    cross = dy * px - dx * py  # [4, E]
+    inside = torch.maximum(at_least_zero(cross.amin(dim=0)), at_least_zero(-cross.amax(dim=0)))
+    tau = blend(inside, -2.0, blend(seen, tau, tau.new_tensor(2.0)))
+    # Where the box is neither seen nor around the centre, mid is finite and τ = 2 is above
+    # every score, so no sector sees it.
     return torch.cos(mid)[None], torch.sin(mid)[None], tau[None]

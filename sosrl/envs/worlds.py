@@ -149,18 +149,27 @@ class WorldsEnv(EnvBase):
 
         Start pose, step count 0, regions drawn anew, the start observation, reward terms 0;
         worlds not reset keep everything, including the terms of the step that led there.
+        The state tensors are replaced, never written in place: earlier outputs may hold views
+        of them.
         """
         e, n = self.num_envs, self.n_agents
-        regions = torch.randint(N_ACTIONS, (e, n), generator=self.rng, device=self.device)
         mask = None if tensordict is None else tensordict.get("_reset", None)
         m = torch.ones(e, dtype=torch.bool, device=self.device) if mask is None else mask.reshape(e)
-        self._pose = torch.where(m[:, None], self.params.start_pose, self._pose)
-        self._steps = torch.where(m, 0, self._steps)
-        self._region = torch.where(m[:, None], regions, self._region)
-        self._obs = torch.where(m[:, None], self._start_obs, self._obs)
-        self._components = {k: torch.where(m, 0.0, v) for k, v in self._components.items()}
+        # Rows written by index rather than a masked `where` over every world: far cheaper when
+        # few worlds reset, as in a collector's partial resets. Regions are drawn for the reset
+        # worlds only, in world order.
+        index = (m.nonzero(),)
+        regions = torch.randint(
+            N_ACTIONS, (index[0].shape[0], 1, n), generator=self.rng, device=self.device
+        )
+        self._pose = self._pose.index_put(index, self.params.start_pose)
+        self._steps = self._steps.index_put(index, self._steps.new_zeros(()))
+        self._region = self._region.index_put(index, regions)
+        self._obs = self._obs.index_put(index, self._start_obs)
+        zero = self._obs.new_zeros(())
+        self._components = {k: v.index_put(index, zero) for k, v in self._components.items()}
         for name in self._extra_info:  # velocities and the like start at rest
-            setattr(self, f"_{name}", torch.where(m[:, None], 0.0, getattr(self, f"_{name}")))
+            setattr(self, f"_{name}", getattr(self, f"_{name}").index_put(index, zero))
         return m
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -30,7 +30,7 @@ def goal_distance(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
 
 
 def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch.Tensor:
-    """Sector bits ``[8, E]`` (0/1 in the pose's dtype; worlds last): walls or obstacles seen.
+    """Sector bits ``[E, 8]`` (0/1 in the pose's dtype): walls or obstacles seen.
 
     SPEC §2: sector k covers [k·45°, (k+1)·45°) from the box x-axis; a bit is 1 when any point of
     an obstacle or a wall lies in that sector within ``radius`` of the box centre. Exact: see
@@ -57,8 +57,8 @@ def observe(
     ``s1..s8`` the sector bits, ``s9 = (θ_g − 180°)/180°`` in ``[−1, 1)``; the optional ``s10``
     is D over the world diagonal.
     """
-    rows = [sensor(params, pose, radius), (goal_angle(params, pose) / math.pi - 1.0)[None]]
+    columns = [goal_angle(params, pose) / math.pi - 1.0]
     if distance_input:
         diagonal = math.hypot(*params.world_size)
-        rows.append((goal_distance(params, pose) / diagonal)[None])
-    return torch.cat(rows).T.contiguous()
+        columns.append(goal_distance(params, pose) / diagonal)
+    return torch.cat((sensor(params, pose, radius), torch.stack(columns, dim=-1)), dim=-1)

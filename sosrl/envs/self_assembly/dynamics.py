@@ -17,6 +17,7 @@ from typing import NamedTuple
 import torch
 
 from sosrl.envs.geometry import box_reach
+from sosrl.envs.masks import at_least_zero, on_worlds
 from sosrl.envs.self_assembly.config import SelfAssemblyConfig
 
 N_ACTIONS = 6
@@ -37,8 +38,12 @@ class SelfAssemblyParams:
     """``[S, 1]``: times ``dt, 2dt, ..., step_time`` at which contact is tested."""
     target_pose: torch.Tensor
     """``[3]``."""
+    target: tuple[float, float, float]
+    """The target pose as Python floats (x, y, θ in radians), for scalar arithmetic."""
     goal: torch.Tensor
     """``[2]``."""
+    goal_xy: tuple[float, float]
+    """The goal point as Python floats."""
     world_size: tuple[float, float]
     start_pose: torch.Tensor
 
@@ -70,7 +75,9 @@ class SelfAssemblyParams:
             kick=t(rows),
             substep_times=times[:, None],
             target_pose=t((x, y, math.radians(deg))),
+            target=(float(x), float(y), math.radians(deg)),
             goal=t(cfg.goal),
+            goal_xy=(float(cfg.goal[0]), float(cfg.goal[1])),
             world_size=cfg.world_size,
             start_pose=t((sx, sy, math.radians(sdeg))),
         )
@@ -90,7 +97,7 @@ def apply_pushes(
 
 
 class Path(NamedTuple):
-    """Poses at the ends of the ``S`` substeps, each ``[S, E]``."""
+    """Poses at the ends of the ``S`` substeps, each ``[S, E]`` (views of one ``[3, S, E]``)."""
 
     x: torch.Tensor
     y: torch.Tensor
@@ -99,12 +106,41 @@ class Path(NamedTuple):
 
 def free_motion(params: SelfAssemblyParams, pose: torch.Tensor, velocity: torch.Tensor) -> Path:
     """Closed-form free motion over one step: ``pose + velocity · t`` at each substep end."""
-    t = params.substep_times  # [S, 1]
-    return Path(
-        pose[:, 0] + t * velocity[:, 0],
-        pose[:, 1] + t * velocity[:, 1],
-        pose[:, 2] + t * velocity[:, 2],
-    )
+    # One fused multiply-add into a [3, S, E] block, worlds last. The inputs are made
+    # contiguous first: the output takes their memory order, and strided [S, E] rows would slow
+    # every contact test after this.
+    t = params.substep_times[None]  # [1, S, 1]
+    start, rate = pose.T.contiguous()[:, None, :], velocity.T.contiguous()[:, None, :]
+    return Path(*torch.addcmul(start, rate, t).unbind(0))
+
+
+def overlap_gap(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    half: tuple[float, float],
+    other: tuple[float, float, float],
+    other_half: tuple[float, float],
+) -> torch.Tensor:
+    """How far boxes at ``(x, y)`` with angles of ``cos, sin`` (any shape) are from touching the
+    box at ``other`` ``(x, y, θ)``: ``<= 0`` where they touch.
+
+    Separating-axis test on the four edge normals of the two rectangles: the gap is the largest
+    of the four projections' separations; the boxes touch unless one axis separates them.
+    """
+    ox, oy, otheta = other
+    dx, dy = ox - x, oy - y
+    c2, s2 = math.cos(otheta), math.sin(otheta)
+    a1, b1 = half
+    a2, b2 = other_half
+    # Relative rotation: |cos| and |sin| of (θ2 − θ1).
+    acr, asr = (cos * c2 + sin * s2).abs(), (cos * s2 - sin * c2).abs()
+    # Axes of box 1 (its x and y), then of box 2.
+    gap = (cos * dx + sin * dy).abs() - (a1 + a2 * acr + b2 * asr)
+    gap = torch.maximum(gap, (cos * dy - sin * dx).abs() - (b1 + a2 * asr + b2 * acr))
+    gap = torch.maximum(gap, (c2 * dx + s2 * dy).abs() - (a2 + a1 * acr + b1 * asr))
+    return torch.maximum(gap, (c2 * dy - s2 * dx).abs() - (b2 + a1 * asr + b1 * acr))
 
 
 def boxes_overlap(
@@ -115,38 +151,56 @@ def boxes_overlap(
     other: torch.Tensor,
     other_half: tuple[float, float],
 ) -> torch.Tensor:
-    """Whether boxes at ``(x, y, θ)`` (any shape) touch the box at ``other`` ``[3]``.
+    """Whether boxes at ``(x, y, θ)`` (any shape) touch the box at ``other`` ``[3]`` (bool)."""
+    pose = tuple(float(v) for v in other)
+    return overlap_gap(x, y, torch.cos(theta), torch.sin(theta), half, pose, other_half) <= 0
 
-    Separating-axis test on the four edge normals of the two rectangles: they touch unless one
-    axis separates their projections.
+
+def exact_contacts(params: SelfAssemblyParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """Wall and target contact at each substep end: ``([S, E], [S, E])`` floats in {0, 1}.
+
+    Floats rather than bools: on the CPU, comparisons over ``[S, E]`` cost several times the
+    arithmetic around them (see :mod:`sosrl.envs.masks`).
     """
-    dx, dy = other[0] - x, other[1] - y
-    c1, s1 = torch.cos(theta), torch.sin(theta)
-    c2, s2 = torch.cos(other[2]), torch.sin(other[2])
-    a1, b1 = half
-    a2, b2 = other_half
-    # Relative rotation: cos/sin of (θ2 − θ1).
-    cr, sr = c1 * c2 + s1 * s2, c1 * s2 - s1 * c2
-    acr, asr = cr.abs(), sr.abs()
-    # Axes of box 1 (its x and y), then of box 2.
-    sep = (c1 * dx + s1 * dy).abs() > a1 + a2 * acr + b2 * asr
-    sep |= (-s1 * dx + c1 * dy).abs() > b1 + a2 * asr + b2 * acr
-    sep |= (c2 * dx + s2 * dy).abs() > a2 + a1 * acr + b1 * asr
-    sep |= (-s2 * dx + c2 * dy).abs() > b2 + a1 * asr + b1 * acr
-    return ~sep
-
-
-def contacts(params: SelfAssemblyParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """Wall and target contact at each substep end: ``([S, E], [S, E])`` bool."""
     cos, sin = torch.cos(path.theta), torch.sin(path.theta)
     rx, ry = box_reach(cos, sin, params.half_extents)
     width, height = params.world_size
-    wall = (path.x - rx <= 0) | (path.x + rx >= width) | (path.y - ry <= 0)
-    wall = wall | (path.y + ry >= height)
-    target = boxes_overlap(
-        path.x, path.y, path.theta, params.half_extents, params.target_pose, params.target_half
+    # Distance of the outline's hull to the nearest wall, <= 0 on contact.
+    wall_gap = torch.minimum(
+        torch.minimum(path.x, width - path.x) - rx, torch.minimum(path.y, height - path.y) - ry
     )
-    return wall, target
+    target_gap = overlap_gap(
+        path.x, path.y, cos, sin, params.half_extents, params.target, params.target_half
+    )
+    return at_least_zero(-wall_gap), at_least_zero(-target_gap)
+
+
+def near_contact(params: SelfAssemblyParams, path: Path) -> torch.Tensor:
+    """``[E]`` bool: worlds whose box may touch a wall or the target during the step.
+
+    Conservative: the centre moves along a straight segment (free motion), and every point of
+    the box lies within its circumradius of the centre, so a box whose segment keeps more than
+    that (plus 1 px for rounding) from the walls and from the target's bounding box touches
+    neither at any substep.
+    """
+    reach = math.hypot(*params.half_extents) + 1.0
+    x0, x1, y0, y1 = path.x[0], path.x[-1], path.y[0], path.y[-1]
+    x_lo, x_hi = torch.minimum(x0, x1), torch.maximum(x0, x1)
+    y_lo, y_hi = torch.minimum(y0, y1), torch.maximum(y0, y1)
+    width, height = params.world_size
+    wall = torch.minimum(torch.minimum(x_lo, width - x_hi), torch.minimum(y_lo, height - y_hi))
+    tx, ty, tt = params.target
+    hx, hy = box_reach(torch.tensor(math.cos(tt)), torch.tensor(math.sin(tt)), params.target_half)
+    # Gap between the segment's bounding box and the target's, per axis (<= 0: they overlap).
+    gap_x = torch.maximum(x_lo - (tx + float(hx)), (tx - float(hx)) - x_hi)
+    gap_y = torch.maximum(y_lo - (ty + float(hy)), (ty - float(hy)) - y_hi)
+    return torch.minimum(wall, torch.maximum(gap_x, gap_y)) <= reach
+
+
+def contacts(params: SelfAssemblyParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`exact_contacts`, computed only for the worlds :func:`near_contact` (the others
+    touch nothing)."""
+    return on_worlds(near_contact(params, path), lambda *p: exact_contacts(params, Path(*p)), *path)
 
 
 def first_contact(
@@ -154,15 +208,18 @@ def first_contact(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The substep of the first contact ``[E]`` (S when none) and which contacts it was.
 
-    Returns ``(index, wall_hit, target_hit)``; both can be True at the same substep.
+    ``wall`` and ``target`` are :func:`contacts`' ``[S, E]`` masks. Returns
+    ``(index, wall_hit, target_hit)``, the hits as bools; both can be True at the same substep.
     """
     s = wall.shape[0]
-    any_contact = wall | target
-    steps = torch.arange(s, device=wall.device)[:, None].expand_as(any_contact)
-    index = torch.where(any_contact, steps, s).amin(dim=0)  # [E]
+    steps = torch.arange(s, dtype=wall.dtype, device=wall.device)[:, None]  # [S, 1]
+    # Substep k scores k where there is a contact and k + S where not: the least is the first
+    # contact, or S when there is none (float amin: integer reductions are slow on the CPU).
+    index = torch.addcmul(steps, torch.maximum(wall, target), steps.new_tensor(-s)).add_(s)
+    index = index.amin(dim=0).long()
+    # Without a contact the last substep's flags are 0, so no further mask is needed.
     at = index.clamp(max=s - 1)[None]
-    hit = index < s
-    return index, wall.gather(0, at)[0] & hit, target.gather(0, at)[0] & hit
+    return index, wall.gather(0, at)[0].bool(), target.gather(0, at)[0].bool()
 
 
 def pose_at(path: Path, index: torch.Tensor) -> torch.Tensor:

@@ -24,7 +24,7 @@ from sosrl.envs.self_assembly.dynamics import (
     free_motion,
     pose_at,
 )
-from sosrl.envs.self_assembly.observation import observe
+from sosrl.envs.self_assembly.observation import alpha_beta, observe
 from sosrl.envs.self_assembly.reward import COMPONENTS, reward_and_end
 from sosrl.envs.worlds import WorldsEnv, check_sizes
 
@@ -114,9 +114,9 @@ class SelfAssemblyEnv(WorldsEnv):
 
     _n_sectors = 24
 
-    def _observe(self, pose: torch.Tensor, vel: torch.Tensor) -> torch.Tensor:
+    def _observe(self, pose: torch.Tensor, vel: torch.Tensor, angles=None) -> torch.Tensor:
         cfg = self.config
-        return observe(self.params, pose, vel, cfg.sensor_range, cfg.velocity_scale)
+        return observe(self.params, pose, vel, cfg.sensor_range, cfg.velocity_scale, angles)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         out = super()._reset(tensordict, **kwargs)
@@ -157,10 +157,11 @@ class SelfAssemblyEnv(WorldsEnv):
         pose_new, vel, wall, target = self._physics(actions)
         pose_new = torch.cat((pose_new[:, :2], wrap_angle(pose_new[:, 2:])), dim=-1)
         self._steps = self._steps + 1
+        angles = alpha_beta(self.params, pose_new)  # shared by the reward and observation
         comps, reward, terminated, truncated, outcome = reward_and_end(
-            self.config, self.params, self._pose, pose_new, wall, target, self._steps
+            self.config, self.params, self._pose, pose_new, wall, target, self._steps, angles
         )
         self._pose, self._velocity, self._region = pose_new, vel, actions.clone()
-        self._obs = self._observe(pose_new, vel)
+        self._obs = self._observe(pose_new, vel, angles)
         self._components = comps
         return self._output(outcome, terminated, truncated, reward)
