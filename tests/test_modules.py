@@ -146,18 +146,21 @@ def test_exploration_anneals_and_explores():
     assert torch.equal(policy(td.clone())["agents", "action"], greedy)
 
 
-def test_fast_relu_has_relu_gradients():
-    from sosrl.modules.dueling import relu
+def test_target_weights_swapped_in_by_the_loss_are_not_differentiated():
+    # DQNLoss evaluates its target by swapping plain tensors into the module (to_module); no
+    # graph may be built through them, or every update would also differentiate the target.
+    from sosrl.trainers.components import make_loss, make_target_updater
+    from sosrl.trainers.config import TrainConfig
 
-    x = torch.tensor([-2.0, -0.0, 0.0, 1e-9, 3.0], requires_grad=True)
-    y = relu(x)
-    y.backward(torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]))
-    ref = x.detach().clone().requires_grad_(True)
-    torch.relu(ref).backward(torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]))
-    assert torch.equal(y, torch.relu(x.detach()))
-    assert torch.equal(x.grad, ref.grad)
-    with torch.no_grad():
-        assert torch.equal(relu(torch.tensor([-1.0, 2.0])), torch.tensor([0.0, 2.0]))
+    env = BoxPushingEnv(3, 2, seed=0)
+    net = q_net_for_env(env, (16, 8))
+    loss = make_loss(q_actor(net, env.full_action_spec), TrainConfig(runs=3))
+    make_target_updater(loss, 200)
+    obs = torch.rand(4, 3, 2, net.in_features)
+    assert net(obs).requires_grad  # the online weights are trained
+    target = loss.target_value_network_params
+    with target.to_module(loss.value_network, preserve_module_state=False):  # as DQNLoss does
+        assert not loss.value_network[0].module(obs).requires_grad
 
 
 def test_double_dqn_loss_runs():

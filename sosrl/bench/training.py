@@ -167,8 +167,14 @@ def bench_floor(
     target = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
     optim = make_optimizer(net, 1e-3)
     shape = (batch, runs, agents)
-    obs = torch.rand(*shape, 9, generator=gen).to(device)
-    nxt = torch.rand(*shape, 9, generator=gen).to(device)
+
+    def network_major(x: torch.Tensor) -> torch.Tensor:
+        # [B, R, N, F] views of [R, N, B, F] storage, as the trainer's replay samples are laid
+        # out: the networks read them without a copy, so none is timed here either.
+        return x.permute(1, 2, 0, 3).contiguous().permute(2, 0, 1, 3).to(device)
+
+    obs = network_major(torch.rand(*shape, 9, generator=gen))
+    nxt = network_major(torch.rand(*shape, 9, generator=gen))
     action = torch.randint(6, shape, generator=gen).to(device)
     reward = torch.randn(shape, generator=gen).to(device)
     terminated = (torch.rand(shape, generator=gen) < 0.01).to(device)

@@ -19,29 +19,16 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-
-class _ReLU(torch.autograd.Function):
-    """ReLU whose backward multiplies by ``sign(y)`` (1 where y > 0, else 0).
-
-    The same gradient as ``torch.relu`` (0 at 0), computed with arithmetic instead of the
-    comparison kernel that ``threshold_backward`` uses, which is several times slower on CPUs.
-    """
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
-        y = x.clamp_min(0.0)
-        ctx.save_for_backward(y)
-        return y
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
-        (y,) = ctx.saved_tensors
-        return grad * y.sign()
+_FOLDS: dict[tuple[int, torch.device, torch.dtype], torch.Tensor] = {}
 
 
-def relu(x: torch.Tensor) -> torch.Tensor:
-    """``max(x, 0)``, with a fast backward when gradients are needed."""
-    return _ReLU.apply(x) if x.requires_grad else x.clamp_min_(0.0)
+def _fold_matrix(n_actions: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """``[1 + A, A]``: maps a (V, A_1..A_A) output row to ``V + A_i − mean(A)``."""
+    key = (n_actions, device, dtype)
+    if key not in _FOLDS:
+        centre = torch.eye(n_actions, dtype=dtype) - 1.0 / n_actions
+        _FOLDS[key] = torch.cat((torch.ones(1, n_actions, dtype=dtype), centre)).to(device)
+    return _FOLDS[key]
 
 
 class BatchedDuelingQNet(nn.Module):
@@ -132,8 +119,13 @@ class BatchedDuelingQNet(nn.Module):
         # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
         x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
-        for w, b in zip(self.weights[:-1], self.biases[:-1], strict=True):
-            x = relu(torch.baddbmm(b, x, w))
+        # Indexed one by one: slicing a ParameterList builds a new one, which wraps tensors
+        # swapped in by `to_module` (a loss's target weights) as fresh Parameters that require
+        # grad, so the target network would be differentiated too.
+        for i in range(len(self.weights) - 1):
+            # In place on the product's fresh output: one pass less over the activations, the
+            # costliest tensors of the update (autograd keeps relu_'s result for its backward).
+            x = torch.baddbmm(self.biases[i], x, self.weights[i]).relu_()
         bias, weight = self._dueling_head()
         q = torch.baddbmm(bias, x, weight)  # [R·N, B, A]
         return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
@@ -141,12 +133,11 @@ class BatchedDuelingQNet(nn.Module):
     def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the
         hidden units, so its weights are ``w_V + w_A − mean(w_A)`` (likewise the bias) and one
-        product on the small weight tensors replaces three passes over the activations."""
+        product on the small weight tensors replaces three passes over the activations. The
+        fold itself is one product with a constant ``[1 + A, A]`` matrix."""
         w, b = self.weights[-1], self.biases[-1]
-        wa, ba = w[..., 1:], b[..., 1:]
-        weight = w[..., :1] + wa - wa.mean(dim=-1, keepdim=True)  # [R·N, H, A]
-        bias = b[..., :1] + ba - ba.mean(dim=-1, keepdim=True)  # [R·N, 1, A]
-        return bias, weight
+        fold = _fold_matrix(self.n_actions, w.device, w.dtype)
+        return b @ fold, w @ fold  # [R·N, 1, A], [R·N, H, A]
 
     def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
         """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.

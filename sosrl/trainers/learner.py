@@ -81,6 +81,11 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
         frames_per_batch=runs,
         total_frames=-1,
         auto_register_policy_transforms=False,
+        # Each batch is consumed (copied into the replay buffer, read by the episode log)
+        # before the next is collected, so the collector may hand out its own buffer instead
+        # of a clone; trajectory ids are not used (episodes are counted by the log).
+        return_same_td=True,
+        track_traj_ids=False,
     )
     components = tuple(
         k.removeprefix("reward_")
