@@ -279,3 +279,26 @@ def test_episode_log_records_budgeted_episodes_and_windows():
     mean, sem, n = w["return"]
     assert (mean, n) == (6.75, 2) and sem == pytest.approx(abs(4.5 - 9.0) / 2**0.5 / 2**0.5)
     assert w["success_rate"][0] == pytest.approx(0.75)
+
+
+def test_compiled_update_follows_the_eager_one():
+    from sosrl.trainers.iql import iteration
+    from sosrl.trainers.learner import build_learner
+
+    nets = []
+    for compiled in (False, True):
+        cfg = load_config(
+            "box_pushing", [*EASY, "train.runs=3", "n_agents=2", f"train.compile={compiled}"]
+        )
+        learner = build_learner(cfg)
+        batches = iter(learner.collector)
+        losses = [iteration(learner, next(batches), cfg.train.batch_size)[2] for _ in range(60)]
+        learner.collector.shutdown()
+        nets.append((learner.net, losses[-1]))
+    (eager, eager_loss), (compiled, compiled_loss) = nets
+    assert compiled_loss.shape == (6,)
+    assert torch.allclose(eager_loss, compiled_loss, rtol=1e-4, atol=1e-6)
+    for p, q in zip(eager.parameters(), compiled.parameters(), strict=True):
+        assert torch.allclose(p, q, rtol=1e-4, atol=1e-5)
+    start = q_net_for_env(BoxPushingEnv(3, 2), (16,), seeds=run_seeds(cfg.seed, 3))
+    assert not torch.allclose(start.weights[0], compiled.weights[0])  # it did train

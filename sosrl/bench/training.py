@@ -8,6 +8,7 @@ step of each of the run's N agents.
   parameter sharing in a ``QValueActor``, ``EGreedyModule``, ``DQNLoss``, a ``Collector`` with one
   frame per batch, a ``TensorDictReplayBuffer``, one update per env step.
 * ``sosrl``: :func:`sosrl.trainers.iql.iteration` over the trainer's own collector, R runs.
+* ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of loss and backward).
 * ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
   forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
 """
@@ -137,16 +138,16 @@ def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> 
 
 
 def bench_sosrl(
-    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, compile: bool = False
 ) -> TrainBenchResult:
-    """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs."""
+    """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs
+    (with ``compile``, the ``train.compile`` update; compilation happens in the warm-up)."""
     from sosrl.experiment import load_config
     from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
 
-    cfg = load_config(
-        "box_pushing", [f"train.runs={runs}", f"n_agents={agents}", f"train.device={device}"]
-    )
+    overrides = [f"train.runs={runs}", f"n_agents={agents}", f"train.device={device}"]
+    cfg = load_config("box_pushing", [*overrides, f"train.compile={compile}"])
     learner = build_learner(cfg)
     batches = iter(learner.collector)
 
@@ -155,7 +156,7 @@ def bench_sosrl(
 
     seconds = _timed(step, min_time, device, warmup=100)  # past the first updates' warm-up
     learner.collector.shutdown()
-    return _row("sosrl", runs, agents, device, seconds)
+    return _row("sosrl_compiled" if compile else "sosrl", runs, agents, device, seconds)
 
 
 def bench_floor(

@@ -3,7 +3,9 @@
 Two parts: the environments alone (env-steps/s against the bare arithmetic) and training
 (run-steps/s of a stock TorchRL IQL loop, of sosrl's trainer at several R, and of the bare
 update arithmetic, the floor). The JSON's top level carries ``speedup_vs_stock`` (sosrl at the
-largest R over the stock loop) and ``fraction_of_floor`` (floor time over sosrl time, same R).
+largest R over the stock loop) and ``fraction_of_floor`` (floor time over sosrl time, same R);
+with ``--compile``, also ``speedup_vs_stock_compiled`` and ``fraction_of_floor_compiled`` for the
+trainer with ``train.compile`` (against the same, eager floor).
 """
 
 from __future__ import annotations
@@ -44,6 +46,12 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         help="run counts R for training (default 1,10,100; and 1000 on CUDA)",
     )
     p.add_argument("--agents", type=int, default=5, help="team size N (default 5)")
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time the trainer with train.compile=true (torch.compile; some seconds of "
+        "compilation per R, needs a C++ compiler on a CPU)",
+    )
 
 
 def _counts(text: str, field: str) -> list[int]:
@@ -123,23 +131,31 @@ def _train_part(
         f"{'stock TorchRL IQL':<20}{1:>6}{stock.run_steps_per_s:>14,.0f}"
         f"{stock.ms_per_step:>10.2f}{1.0:>10.1f}{'':>13}"
     )
-    ratios: dict[int, tuple[float, float]] = {}
+    ratios: dict[str, dict[int, tuple[float, float]]] = {"sosrl": {}, "sosrl_compiled": {}}
     for r in runs:
-        ours = bench_sosrl(r, n, device=dev, min_time=min_time)
         floor = bench_floor(r, n, device=dev, min_time=min_time)
-        speedup = ours.run_steps_per_s / stock.run_steps_per_s
-        fraction = floor.ms_per_step / ours.ms_per_step
-        ratios[r] = (speedup, fraction)
-        rows += [ours.to_json(), floor.to_json()]
-        print(
-            f"{'sosrl':<20}{r:>6}{ours.run_steps_per_s:>14,.0f}{ours.ms_per_step:>10.2f}"
-            f"{speedup:>10.1f}{fraction:>13.2f}"
-        )
+        for compiled in (False, True) if args.compile else (False,):
+            ours = bench_sosrl(r, n, device=dev, min_time=min_time, compile=compiled)
+            speedup = ours.run_steps_per_s / stock.run_steps_per_s
+            fraction = floor.ms_per_step / ours.ms_per_step
+            ratios[ours.name][r] = (speedup, fraction)
+            rows.append(ours.to_json())
+            label = "sosrl (compiled)" if compiled else "sosrl"
+            print(
+                f"{label:<20}{r:>6}{ours.run_steps_per_s:>14,.0f}{ours.ms_per_step:>10.2f}"
+                f"{speedup:>10.1f}{fraction:>13.2f}"
+            )
+        rows.append(floor.to_json())
         print(f"{'floor':<20}{r:>6}{floor.run_steps_per_s:>14,.0f}{floor.ms_per_step:>10.2f}")
-    at = 100 if 100 in ratios else max(ratios)  # the issue's marks are stated at R = 100
+    eager = ratios["sosrl"]
+    at = 100 if 100 in eager else max(eager)  # the issue's marks are stated at R = 100
     summary = {
-        "speedup_vs_stock": ratios[at][0],
-        "fraction_of_floor": ratios[at][1],
+        "speedup_vs_stock": eager[at][0],
+        "fraction_of_floor": eager[at][1],
         "summary_runs": at,
     }
+    if args.compile:  # the floor stays eager: the bare arithmetic, not a compiled graph
+        compiled = ratios["sosrl_compiled"]
+        summary["speedup_vs_stock_compiled"] = compiled[at][0]
+        summary["fraction_of_floor_compiled"] = compiled[at][1]
     return rows, summary

@@ -6,8 +6,11 @@ the stacked weights, the per-network gradient step, and the per-run seeds.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
@@ -84,11 +87,35 @@ def update_step(
     each network's gradient is that of its own loss alone (no mean over runs rescales it, and no
     global norm clipping couples them). Returns the per-network losses ``[R·N]``.
     """
-    per_network = loss(sample)["loss"].reshape(batch_size, -1).mean(0)
-    optim.zero_grad(set_to_none=True)
-    per_network.sum().backward()
-    optim.step()
-    return per_network.detach()
+    return make_update(loss, optim, batch_size)(sample)
+
+
+def make_update(
+    loss: DQNLoss, optim: torch.optim.Optimizer, batch_size: int, compile: bool = False
+) -> Callable[[TensorDictBase], torch.Tensor]:
+    """:func:`update_step` as a function of the mini-batch alone.
+
+    With ``compile``, the loss and its backward pass go through ``torch.compile`` (TorchInductor,
+    which needs a C++ compiler on a CPU), as TorchRL's own reference scripts offer: about a
+    third faster per update on a CPU, after a one-off compilation of some seconds at the first
+    update. Adam stays eager (it is already one fused kernel). Results agree with the eager
+    update to float rounding.
+    """
+
+    def loss_and_gradients(sample: TensorDictBase) -> torch.Tensor:
+        per_network = loss(sample)["loss"].reshape(batch_size, -1).mean(0)
+        per_network.sum().backward()
+        return per_network.detach()
+
+    forward_backward = torch.compile(loss_and_gradients) if compile else loss_and_gradients
+
+    def update(sample: TensorDictBase) -> torch.Tensor:
+        optim.zero_grad(set_to_none=True)
+        losses = forward_backward(sample)
+        optim.step()
+        return losses
+
+    return update
 
 
 def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:

@@ -37,6 +37,9 @@ class TrainConfig:
     loss: Literal["l2", "smooth_l1"] = "l2"
     """Squared TD error (the paper's) or Huber."""
     double_dqn: bool = False
+    compile: bool = False
+    """``torch.compile`` the loss and backward pass (faster updates after a one-off compile of
+    some seconds; needs a C++ compiler on a CPU)."""
     device: str = "cpu"
     log_every: int = 500
     """Env steps between TensorBoard scalars."""

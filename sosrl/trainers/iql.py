@@ -26,7 +26,6 @@ from sosrl.evaluation.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.evaluation.play import GreedyResult, greedy_test
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
-from sosrl.trainers.components import update_step
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.learner import Learner, build_learner, snapshot
 from sosrl.trainers.replay import filled_rows, sample_for_loss, transitions
@@ -134,7 +133,7 @@ def iteration(learner: Learner, batch, batch_size: int):
     sample = losses = None
     if filled_rows(learner.buffer) >= batch_size:
         sample = sample_for_loss(learner.buffer, learner.net.n_runs, learner.net.n_agents)
-        losses = update_step(learner.loss, learner.optim, sample, batch_size)
+        losses = learner.update(sample)
     learner.target.step()  # copies every target_update env steps
     return learner.env_steps, sample, losses
 

@@ -8,10 +8,12 @@ data; the loop that drives it is :func:`sosrl.trainers.iql.train`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
@@ -26,6 +28,7 @@ from sosrl.trainers.components import (
     make_loss,
     make_optimizer,
     make_target_updater,
+    make_update,
     run_seeds,
 )
 from sosrl.trainers.episodes import EpisodeLog
@@ -49,6 +52,8 @@ class Learner:
     loss: DQNLoss
     target: HardUpdate
     optim: torch.optim.Optimizer
+    update: Callable[[TensorDictBase], torch.Tensor]
+    """One gradient step of every network on a mini-batch ``[B, R, N]``; per-network losses."""
     buffer: ReplayBuffer
     collector: Collector
     log: EpisodeLog
@@ -93,6 +98,8 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
         if k.startswith("reward_")
     )
     log = EpisodeLog(runs, tc.episodes, components)
+    target = make_target_updater(loss, tc.target_update)
+    optim = make_optimizer(net, tc.lr)
     return Learner(
         env=env,
         net=net,
@@ -100,8 +107,9 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
         explore=explore,
         policy=policy,
         loss=loss,
-        target=make_target_updater(loss, tc.target_update),
-        optim=make_optimizer(net, tc.lr),
+        target=target,
+        optim=optim,
+        update=make_update(loss, optim, tc.batch_size, compile=tc.compile),
         buffer=buffer,
         collector=collector,
         log=log,
