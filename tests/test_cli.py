@@ -118,6 +118,7 @@ def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
     ):
         assert tag in tags, tag
     assert "runs/return/000" in tags and "runs/return/001" in tags
+    assert "runs/reward_distance/001" in tags and "runs/reward_goal/000" in tags
     assert "greedy/trajectory" in events.Tags()["images"]
     # A second training into the same directory is refused before anything runs.
     before = (run / "networks.pt").read_bytes()

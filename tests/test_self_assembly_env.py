@@ -69,6 +69,96 @@ def test_float32_twin_agrees_with_pymunk():
     assert worst <= 0.05
 
 
+def test_batched_impulses_match_pymunk():
+    """The numpy pushes of the pymunk back-end are pymunk's apply_impulse_at_local_point."""
+    import numpy as np
+    import pymunk
+
+    from sosrl.envs.self_assembly.dynamics import PUSH_DIRECTIONS, REGION_CENTRES
+    from sosrl.envs.self_assembly.pymunk_backend import apply_impulses
+
+    cfg = SelfAssemblyConfig()
+    rng = np.random.default_rng(0)
+    e, n = 300, 7
+    # Far from the origin, as the worlds are: the arm is a world point minus the position.
+    pose = np.column_stack(
+        (rng.uniform(0, 1.3e5, e), rng.uniform(0, 1.3e5, e), rng.uniform(-40, 40, e))
+    )
+    velocity = rng.normal(0, 30, (e, 3))
+    actions = rng.integers(0, 6, (e, n))
+    a, b = cfg.half_extents
+    points = np.array([(ux * a, uy * b) for ux, uy in REGION_CENTRES])
+    impulses = np.array(PUSH_DIRECTIONS) * cfg.impulse
+    moment = pymunk.moment_for_box(cfg.mass, cfg.box_size)
+    ours = apply_impulses(pose, velocity, actions, impulses, points, 1 / cfg.mass, 1 / moment)
+    theirs = np.empty_like(ours)
+    for i in range(e):
+        body = pymunk.Body(cfg.mass, moment)
+        body.position, body.angle = tuple(pose[i, :2]), pose[i, 2]
+        body.velocity, body.angular_velocity = tuple(velocity[i, :2]), velocity[i, 2]
+        for act in actions[i]:
+            body.apply_impulse_at_local_point(tuple(impulses[act]), tuple(points[act]))
+        theirs[i] = (*body.velocity, body.angular_velocity)
+    assert np.abs(ours - theirs).max() <= 1e-9
+
+
+def test_pymunk_worlds_per_space_changes_nothing(monkeypatch):
+    """Grouping the worlds into several pymunk spaces gives the numbers of one space."""
+    import numpy as np
+
+    from sosrl.envs.self_assembly import pymunk_backend
+
+    cfg = SelfAssemblyConfig()
+    e = 20
+    one = pymunk_backend.PymunkWorlds(cfg, e)
+    monkeypatch.setattr(pymunk_backend, "WORLDS_PER_SPACE", 7)
+    three = pymunk_backend.PymunkWorlds(cfg, e)
+    assert (len(one.spaces), len(three.spaces)) == (1, 3)
+    x, y, deg = cfg.box_start
+    start, still = np.tile((x, y, np.radians(deg)), (e, 1)), np.zeros((e, 3))
+    rng = np.random.default_rng(1)
+    ended = 0
+    for worlds in (one, three):
+        worlds.set_state(np.arange(e), start, still)
+    for _ in range(150):
+        actions = rng.integers(0, 6, (e, 5))
+        out_one, out_three = one.step(actions), three.step(actions)
+        for got_one, got_three in zip(out_one, out_three, strict=True):
+            assert np.array_equal(got_one, got_three)
+        done = np.flatnonzero(out_one[2] | out_one[3])
+        ended += len(done)
+        for worlds in (one, three):
+            worlds.set_state(done, start[done], still[done])
+    assert ended >= 20
+
+
+def test_pymunk_checkpoint_resumes_exactly():
+    """A fresh pymunk env loaded from a checkpoint continues exactly as the original did."""
+    e, n = 40, 3
+    g = torch.Generator().manual_seed(2)
+    actions = [torch.randint(6, (e, n), generator=g) for _ in range(60)]
+
+    def run(env, td, acts):
+        outs = []
+        for act in acts:
+            td.set(("agents", "action"), act)
+            out, td = env.step_and_maybe_reset(td)
+            outs.append(out["next"].exclude(("agents", "action")))
+        return outs, td
+
+    a = SelfAssemblyEnv(e, n, backend="pymunk", dtype=torch.float64, seed=0)
+    _, td = run(a, a.reset(), actions[:30])
+    state, carrier = a.checkpoint_state(), td.clone()
+    whole, _ = run(a, td, actions[30:])
+    b = SelfAssemblyEnv(e, n, backend="pymunk", dtype=torch.float64, seed=9)
+    b.reset()
+    b.load_checkpoint_state(state)
+    resumed, _ = run(b, carrier, actions[30:])
+    assert sum(int(o["done"].sum()) for o in whole) >= 10
+    for x, y in zip(whole, resumed, strict=True):
+        assert (x == y).all()
+
+
 def test_masked_reset_and_seeding():
     env = SelfAssemblyEnv(4, 2, backend="pymunk", seed=3)
     td = env.reset()

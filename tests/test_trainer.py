@@ -203,6 +203,8 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
         "train.runs=3",
         "train.episodes=60",
         "train.checkpoint_every=25",
+        "train.eval_every=10",
+        "train.log_every=10",
         f"train.out_dir={tmp_path}",
     ]
     assert main(["train", *overrides, "train.name=whole", "--no-progress"]) == 0
@@ -226,6 +228,8 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     total = json.loads((tmp_path / "whole" / "summary.json").read_text())["env_steps"]
     assert 0 < at < total
 
+    # TensorBoard orders event files by the second their name records: resume in a later one.
+    time.sleep(1.1)
     assert main(["train", "--resume", str(killed), "--no-progress"]) == 0
     whole = np.load(tmp_path / "whole" / "episodes.npz")
     resumed = np.load(killed / "episodes.npz")
@@ -237,6 +241,18 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
         assert torch.equal(p, q)
     summary = json.loads((killed / "summary.json").read_text())
     assert summary == json.loads((tmp_path / "whole" / "summary.json").read_text())
+    assert len(summary["evaluations"]) == 6  # at 10, 20, …, 50 episodes and the final one
+    # TensorBoard: the steps logged after the checkpoint and again after the resume count once.
+    from tensorboard.backend.event_processing.plugin_event_multiplexer import EventMultiplexer
+
+    def steps(run):  # as TensorBoard's own reader sees them
+        events = EventMultiplexer()
+        events.AddRunsFromDirectory(str(run / "tb"))
+        events.Reload()
+        return [e.step for e in events.Tensors(".", "train/epsilon")]
+
+    assert steps(killed) == steps(tmp_path / "whole")
+    assert len(steps(killed)) > 3
     # Resuming a finished run does nothing; resuming with overrides is refused.
     assert main(["train", "--resume", str(killed)]) == 0
     assert main(["train", "n_agents=3", "--resume", str(killed)]) == 2
@@ -302,3 +318,20 @@ def test_compiled_update_follows_the_eager_one():
         assert torch.allclose(p, q, rtol=1e-4, atol=1e-5)
     start = q_net_for_env(BoxPushingEnv(3, 2), (16,), seeds=run_seeds(cfg.seed, 3))
     assert not torch.allclose(start.weights[0], compiled.weights[0])  # it did train
+
+
+def test_checkpoints_keep_the_evaluation_history(tmp_path):
+    from sosrl.trainers.checkpoint import checkpoint_step, load_checkpoint, save_checkpoint
+    from sosrl.trainers.learner import build_learner
+
+    cfg = load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=2"])
+    learner = build_learner(cfg)
+    learner.env_steps = 7
+    learner.evaluations = [{"env_steps": 5, "greedy/score": 50.0}]
+    save_checkpoint(learner, tmp_path / "c.pt")
+    fresh = build_learner(cfg)
+    load_checkpoint(fresh, tmp_path / "c.pt")
+    assert fresh.evaluations == learner.evaluations and fresh.env_steps == 7
+    assert checkpoint_step(tmp_path / "c.pt") == 7
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    assert checkpoint_step(tmp_path / "bad.pt") == 0

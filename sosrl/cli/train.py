@@ -11,6 +11,7 @@ import torch
 from sosrl.cli.common import add_config_arguments, config_from_args
 from sosrl.config import ConfigError
 from sosrl.experiment import ExperimentConfig, load_config
+from sosrl.trainers.checkpoint import checkpoint_step
 from sosrl.trainers.iql import CHECKPOINT, train
 from sosrl.trainers.outputs import create_run_dir
 
@@ -64,7 +65,10 @@ def run(args: argparse.Namespace) -> int:
 
     verb = "resuming" if args.resume else "training"
     print(f"{verb} {cfg.train.runs} runs of {cfg.task} with N = {cfg.n_agents} -> {run_dir}")
-    with SummaryWriter(str(run_dir / "tb")) as writer:
+    # A resumed run's TensorBoard drops what was logged after its checkpoint: those steps are
+    # trained and logged again.
+    purge = checkpoint_step(run_dir / CHECKPOINT) + 1 if args.resume else None
+    with SummaryWriter(str(run_dir / "tb"), purge_step=purge) as writer:
         result = train(
             cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress, logger=writer
         )

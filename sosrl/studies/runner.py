@@ -93,7 +93,8 @@ def run_study(
     """Train and evaluate every cell not yet done; returns the study directory."""
     from torch.utils.tensorboard import SummaryWriter
 
-    from sosrl.trainers.iql import train
+    from sosrl.trainers.checkpoint import checkpoint_step
+    from sosrl.trainers.iql import CHECKPOINT, train
     from sosrl.trainers.outputs import write_config
 
     study_dir, cells = prepare(study, scale, overrides, out)
@@ -115,11 +116,13 @@ def run_study(
         if state == "new":  # the folder holds only the cell's grid values so far
             write_config(cell.config, run_dir)
         if not (run_dir / "summary.json").is_file():
-            with SummaryWriter(str(run_dir / "tb")) as writer:
+            resume = state == "resumable"
+            purge = checkpoint_step(run_dir / CHECKPOINT) + 1 if resume else None
+            with SummaryWriter(str(run_dir / "tb"), purge_step=purge) as writer:
                 train(
                     cell.config,
                     run_dir,
-                    resume=state == "resumable",
+                    resume=resume,
                     progress=progress,
                     logger=writer,
                 )

@@ -3,10 +3,11 @@
 A checkpoint holds the online, target and final networks, the optimizer, the replay memories and
 their sampler's generator, the exploration schedule, the target-copy counter, the worlds' state
 and the env's generator, the collector's carrier (the data of the step to come), the episode
-log, the step counter and the global RNG state. Restoring it into a freshly built learner for the
-same config continues the training exactly: on CPU a killed and resumed run ends bit-identical to
-an uninterrupted one. Files are written atomically and contain only tensors, numbers, strings and
-containers of them, so they load with ``torch.load(..., weights_only=True)``.
+log, the evaluation hooks' results so far, the step counter and the global RNG state. Restoring
+it into a freshly built learner for the same config continues the training exactly: on CPU a
+killed and resumed run ends bit-identical to an uninterrupted one. Files are written atomically
+and contain only tensors, numbers, strings and containers of them, so they load with
+``torch.load(..., weights_only=True)``.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
         ],
         "log": learner.log.state_dict(),
         "log_since": learner.log_since,
+        "evaluations": learner.evaluations,
         "torch_rng": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -50,6 +52,16 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
     torch.save(state, tmp)
     os.replace(tmp, path)
     return path
+
+
+def checkpoint_step(path: str | Path) -> int:
+    """The env step a checkpoint was written at (0 when it cannot be read: resuming from it
+    then reports why). Memory-mapped, so the replay memories are not read."""
+    try:
+        state = torch.load(Path(path), map_location="cpu", weights_only=True, mmap=True)
+        return int(state["env_steps"])
+    except Exception:
+        return 0
 
 
 def load_checkpoint(learner: Learner, path: str | Path) -> None:
@@ -80,6 +92,7 @@ def load_checkpoint(learner: Learner, path: str | Path) -> None:
     learner.target.counter = int(state["target_counter"])
     learner.env_steps = int(state["env_steps"])
     learner.log_since = state["log_since"]
+    learner.evaluations = [dict(e) for e in state.get("evaluations", [])]
     carrier = learner.collector._carrier
     saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
     for key in state["carrier_keys"]:

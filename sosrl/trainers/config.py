@@ -44,7 +44,8 @@ class TrainConfig:
     log_every: int = 500
     """Env steps between TensorBoard scalars."""
     log_per_run: bool = True
-    """Also log each run's episode return (``runs/return/<run>``), not only mean ± SEM."""
+    """Also log each run's episode return and reward terms (``runs/return/<run>``,
+    ``runs/reward_<term>/<run>``), not only their mean ± SEM over runs."""
     eval_every: int = 0
     """Episodes (of the slowest run) between evaluation hooks; 0 turns them off (the default)."""
     eval_team_sizes: tuple[int, ...] = ()

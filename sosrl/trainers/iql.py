@@ -82,7 +82,7 @@ def train(
     net, log = learner.net, learner.log
     start, start_step, last_print = time.perf_counter(), learner.env_steps, 0.0
     last_loss = last_q = float("nan")
-    history: list[dict[str, float]] = []
+    history = learner.evaluations  # restored with a checkpoint, so a resume keeps it
     every = tc.eval_every or 1
     next_eval = (int(log.count.min()) // every + 1) * every  # the next multiple of eval_every
 
@@ -101,6 +101,8 @@ def train(
             rate = (step - start_step) * runs / (time.perf_counter() - start)
             _log_scalars(logger, learner, step, last_loss, last_q, rate, tc.log_per_run)
         if run_dir is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
+            if logger is not None:  # what was logged up to the checkpoint survives a kill
+                logger.flush()
             save_checkpoint(learner, run_dir / CHECKPOINT)
         if progress and time.perf_counter() - last_print > 1.0:
             last_print = time.perf_counter()
@@ -114,9 +116,7 @@ def train(
     if hooks:
         ctx = HookContext(cfg, learner.final, learner.env_steps, log.budget, final=True)
         history.append({"env_steps": learner.env_steps, **run_hooks(hooks, ctx, logger)})
-    result = finish(cfg, learner, run_dir, logger)
-    result.evaluations = history
-    return result
+    return finish(cfg, learner, run_dir, logger)
 
 
 def iteration(learner: Learner, batch, batch_size: int):
@@ -144,7 +144,9 @@ def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger
         cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, device=cfg.train.device, seed=cfg.seed
     )
     greedy = greedy_test(env, learner.final, cfg.env.max_steps)
-    result = TrainResult(run_dir, learner.final, learner.log, greedy, learner.env_steps)
+    result = TrainResult(
+        run_dir, learner.final, learner.log, greedy, learner.env_steps, learner.evaluations
+    )
     if run_dir is not None:
         from sosrl.trainers.outputs import write_outputs
 
@@ -171,10 +173,13 @@ def _log_scalars(
         sem = float(x.std() / x.numel() ** 0.5) if x.numel() > 1 else 0.0
         logger.add_scalar(f"episode/{name}", float(x.mean()), step)
         logger.add_scalar(f"episode/{name}_sem", sem, step)
-    if per_run_returns:
-        for r, value in enumerate(per_run["return"].tolist()):
-            if value == value:  # not NaN: the run finished an episode in this window
-                logger.add_scalar(f"runs/return/{r:03d}", value, step)
+    if per_run_returns:  # each run's return and reward terms: runs/<metric>/<run>
+        for name, values in per_run.items():
+            if name != "return" and not name.startswith("reward_"):
+                continue
+            for r, value in enumerate(values.tolist()):
+                if value == value:  # not NaN: the run finished an episode in this window
+                    logger.add_scalar(f"runs/{name}/{r:03d}", value, step)
     learner.log_since = learner.log.count.clone()
     logger.add_scalar("train/epsilon", float(learner.explore.eps), step)
     logger.add_scalar("train/loss", loss, step)

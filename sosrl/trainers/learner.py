@@ -9,7 +9,7 @@ data; the loop that drives it is :func:`sosrl.trainers.iql.train`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import torch
@@ -60,6 +60,8 @@ class Learner:
     env_steps: int = 0
     log_since: torch.Tensor | None = None
     """Episode counts at the last TensorBoard write (the window of the next one)."""
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+    """What the evaluation hooks returned so far, in order."""
 
 
 def build_learner(cfg: ExperimentConfig) -> Learner:

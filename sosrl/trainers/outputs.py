@@ -5,7 +5,8 @@ Layout (``<out_dir>/<name>/``):
 * ``config.yaml`` — the resolved config, written before training starts;
 * ``episodes.npz`` — per-run, per-episode return, reward terms, length, outcome;
 * ``networks.pt`` — every run's final networks (plain tensors, loads with ``weights_only``);
-* ``summary.json`` — the greedy test of every run (outcome, return, length) and the score;
+* ``summary.json`` — the greedy test of every run (outcome, return, length) and the score,
+  the evaluation hooks' results (if any ran);
 * ``trajectory.png`` — motion trace of a greedy episode (a successful one where there is one);
 * ``tb/`` — TensorBoard logs.
 """
@@ -129,6 +130,7 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, logger=None) -> No
             "return": [round(float(x), 4) for x in g.returns],
             "length": g.length.tolist(),
         },
+        "evaluations": result.evaluations,
     }
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     frame = _trajectory(result, cfg)
