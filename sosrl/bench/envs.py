@@ -127,13 +127,16 @@ def bench_box_pushing(
     device: str = "cpu",
     min_time: float = 1.0,
     seed: int = 0,
+    compile: bool = False,
 ) -> EnvBenchResult:
-    """Throughput of :class:`~sosrl.envs.BoxPushingEnv` with random actions."""
+    """Throughput of :class:`~sosrl.envs.BoxPushingEnv` with random actions (``compile``: the
+    env built with ``compile_step=True``; "bare" stays the eager arithmetic)."""
     actions = _action_pool(num_envs, n_agents, device, seed)
-    env = BoxPushingEnv(num_envs, n_agents, device=device, seed=seed)
+    env = BoxPushingEnv(num_envs, n_agents, device=device, seed=seed, compile_step=compile)
     env_rate = _env_rate(env, actions, min_time, device)
     bare = _bare_box_pushing(env.config, env.params, actions)
-    return _result("box_pushing", env, device, env_rate, _rate(bare, num_envs, min_time, device))
+    name = "box_pushing_compiled" if compile else "box_pushing"
+    return _result(name, env, device, env_rate, _rate(bare, num_envs, min_time, device))
 
 
 def bench_self_assembly(
@@ -143,6 +146,7 @@ def bench_self_assembly(
     min_time: float = 1.0,
     seed: int = 0,
     backend: str = "torch",
+    compile: bool = False,
 ) -> EnvBenchResult:
     """Throughput of :class:`~sosrl.envs.SelfAssemblyEnv` with random actions; "bare" is the
     physics, observation and reward on plain tensors (torch twin) or the pymunk step alone."""
@@ -159,7 +163,9 @@ def bench_self_assembly(
     if backend == "pymunk":
         device = "cpu"
     actions = _action_pool(num_envs, n_agents, device, seed)
-    env = SelfAssemblyEnv(num_envs, n_agents, backend=backend, device=device, seed=seed)
+    env = SelfAssemblyEnv(
+        num_envs, n_agents, backend=backend, device=device, seed=seed, compile_step=compile
+    )
     env_rate = _env_rate(env, actions, min_time, device)
     p, cfg = env.params, env.config
     state = {
@@ -184,12 +190,16 @@ def bench_self_assembly(
     if backend == "pymunk":  # fresh worlds: the env's were stepped far from the start
         env.reset()
     bare_rate = _rate(bare, num_envs, min_time, device)
-    return _result(f"self_assembly_{backend}", env, device, env_rate, bare_rate)
+    name = f"self_assembly_{backend}" + ("_compiled" if compile else "")
+    return _result(name, env, device, env_rate, bare_rate)
 
 
 def _self_assembly_pymunk(num_envs: int, n_agents: int = 5, **kw) -> EnvBenchResult:
     return bench_self_assembly(num_envs, n_agents, backend="pymunk", **kw)
 
+
+COMPILABLE = ("box_pushing", "self_assembly_torch")
+"""The env benches that take ``compile=True`` (pymunk's step is not torch arithmetic)."""
 
 ENV_BENCHES: dict[str, Callable[..., EnvBenchResult]] = {
     "box_pushing": bench_box_pushing,

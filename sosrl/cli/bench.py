@@ -18,6 +18,7 @@ import time
 import torch
 
 from sosrl.bench import ENV_BENCHES
+from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.training import bench_floor, bench_sosrl, bench_stock
 from sosrl.cli.common import output_path
 from sosrl.config import ConfigError
@@ -49,8 +50,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p.add_argument(
         "--compile",
         action="store_true",
-        help="also time the trainer with train.compile=true (torch.compile; some seconds of "
-        "compilation per R, needs a C++ compiler on a CPU)",
+        help="also time the envs built with compile=True and the trainer with "
+        "train.compile=true (torch.compile; some seconds of compilation each, needs a C++ "
+        "compiler on a CPU)",
     )
 
 
@@ -103,15 +105,18 @@ def run(args: argparse.Namespace) -> int:
 
 def _env_part(sizes: list[int], args: argparse.Namespace, min_time: float) -> list[dict]:
     rows = []
-    print(f"{'env':<22}{'worlds':>8}{'env-steps/s':>16}{'bare steps/s':>16}{'bare/env':>10}")
+    print(f"{'env':<28}{'worlds':>8}{'env-steps/s':>16}{'bare steps/s':>16}{'bare/env':>10}")
     for name, bench in ENV_BENCHES.items():
-        for size in sizes:
-            r = bench(size, args.agents, device=args.device, min_time=min_time)
-            rows.append(r.to_json())
-            print(
-                f"{name:<22}{size:>8}{r.env_steps_per_s:>16,.0f}"
-                f"{r.bare_steps_per_s:>16,.0f}{r.overhead:>10.2f}"
-            )
+        for compiled in (False, True) if args.compile and name in COMPILABLE else (False,):
+            extra = {"compile": True} if compiled else {}
+            for size in sizes:
+                r = bench(size, args.agents, device=args.device, min_time=min_time, **extra)
+                rows.append(r.to_json())
+                label = f"{name} (compiled)" if compiled else name
+                print(
+                    f"{label:<28}{size:>8}{r.env_steps_per_s:>16,.0f}"
+                    f"{r.bare_steps_per_s:>16,.0f}{r.overhead:>10.2f}"
+                )
     print()
     return rows
 

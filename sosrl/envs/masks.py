@@ -49,10 +49,11 @@ def on_worlds(
     gives zeros wherever it is False. On the CPU the needed worlds are gathered, computed and
     scattered back, which pays when few worlds are near anything (exact contact and sensor
     tests); on other devices ``fn`` runs on every world, since gathering by a data-dependent
-    count would wait on the device each step. Both give the same values.
+    count would wait on the device each step, and under ``torch.compile`` too. Both give the
+    same values.
     """
-    if needed.device.type != "cpu":
-        return fn(*inputs)
+    if needed.device.type != "cpu" or torch.compiler.is_compiling():
+        return fn(*inputs)  # (a compiled graph fuses the dense form; it cannot gather)
     index = needed.nonzero().flatten()
     outputs = fn(*(x.index_select(-1, index) for x in inputs))
     full = []

@@ -88,6 +88,9 @@ def make_env(
     *,
     device: torch.device | str = "cpu",
     seed: int | None = None,
+    compile_step: bool = False,
 ) -> EnvBase:
-    """Build ``num_envs`` worlds of ``task`` with ``n_agents`` agents each."""
-    return get_task(task).make(num_envs, n_agents, config, device=device, seed=seed)
+    """Build ``num_envs`` worlds of ``task`` with ``n_agents`` agents each (``compile_step``:
+    the step's pure arithmetic through ``torch.compile``)."""
+    env = get_task(task).make
+    return env(num_envs, n_agents, config, device=device, seed=seed, compile_step=compile_step)

@@ -69,7 +69,9 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
     tc = cfg.train
     runs, agents = tc.runs, cfg.n_agents
     torch.manual_seed(cfg.seed)  # ε-greedy draws from the global generator
-    env = make_env(cfg.task, runs, agents, cfg.env, device=tc.device, seed=cfg.seed)
+    env = make_env(
+        cfg.task, runs, agents, cfg.env, device=tc.device, seed=cfg.seed, compile_step=tc.compile
+    )
     net = q_net_for_env(env, tc.hidden, seeds=run_seeds(cfg.seed, runs))
     actor = q_actor(net, env.full_action_spec)
     explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, tc.eps_steps)

@@ -7,13 +7,15 @@ worlds and calls the pure functions of :mod:`~sosrl.envs.box_pushing.dynamics`,
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from tensordict import TensorDictBase
 
 from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams, contact_along, step_motion
 from sosrl.envs.box_pushing.observation import observe
-from sosrl.envs.box_pushing.reward import COMPONENTS, reward_and_end
+from sosrl.envs.box_pushing.reward import COMPONENTS, StepResult, reward_and_end
 from sosrl.envs.geometry import wrap_angle
 from sosrl.envs.worlds import WorldsEnv, check_sizes
 
@@ -42,6 +44,11 @@ class BoxPushingEnv(WorldsEnv):
         device: where the state lives and the arithmetic runs.
         dtype: floating dtype of state and observations.
         seed: seed of the env's own generator (agent start regions); see :meth:`set_seed`.
+        compile_step: run the step's pure arithmetic (:func:`advance`) through ``torch.compile``:
+            one fused kernel instead of ~150 small ones, several times faster for hundreds of
+            worlds, after a one-off compilation of some seconds (needs a C++ compiler on a CPU).
+            Only the arithmetic: TorchRL's own ``compile=True`` would compile the whole
+            ``EnvBase`` step, TensorDict handling included, which recompiles as keys move.
 
     Example:
         >>> env = BoxPushingEnv(num_envs=4, n_agents=3, seed=0)
@@ -59,6 +66,7 @@ class BoxPushingEnv(WorldsEnv):
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
+        compile_step: bool = False,
     ):
         check_sizes(num_envs, n_agents, dtype)
         self.config = config if config is not None else BoxPushingConfig()
@@ -76,6 +84,8 @@ class BoxPushingEnv(WorldsEnv):
         self._obs = self._start_obs.expand(num_envs, -1).clone()
         zeros = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self._components = dict.fromkeys(COMPONENTS, zeros)
+        step = torch.compile(advance, dynamic=False) if compile_step else advance
+        self._advance = functools.partial(step, self.params, self.config)
         self.set_seed(seed)
 
     def _observe(self, pose: torch.Tensor) -> torch.Tensor:
@@ -90,15 +100,29 @@ class BoxPushingEnv(WorldsEnv):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action"))
-        path = step_motion(self.params, self._pose, actions)  # [S, E] poses along the step
-        collided, reached = contact_along(self.params, path)
-        pose_new = path.end()
-        pose_new[:, 2] = wrap_angle(pose_new[:, 2])  # keep logged headings in (-π, π]
         self._steps = self._steps + 1
-        result = reward_and_end(
-            self.config, self.params, self._pose, pose_new, collided, reached, self._steps
-        )
+        pose_new, result, self._obs = self._advance(self._pose, actions, self._steps)
         self._pose, self._region = pose_new, actions.clone()
-        self._obs = self._observe(pose_new)
         self._components = result.components
         return self._output(result.outcome, result.terminated, result.truncated, result.reward)
+
+
+def advance(
+    params: BoxPushingParams,
+    cfg: BoxPushingConfig,
+    pose: torch.Tensor,
+    actions: torch.Tensor,
+    steps_done: torch.Tensor,
+) -> tuple[torch.Tensor, StepResult, torch.Tensor]:
+    """One step of ``E`` worlds, pure: the pose where it ends ``[E, 3]``, its reward and
+    episode end, and the observation there ``[E, F]`` (SPEC §2).
+
+    ``pose`` ``[E, 3]``, ``actions`` ``[E, N]``, ``steps_done`` ``[E]`` the step count
+    including this step.
+    """
+    path = step_motion(params, pose, actions)  # [S, E] poses along the step
+    collided, reached = contact_along(params, path)
+    end = path.end()
+    pose_new = torch.cat((end[:, :2], wrap_angle(end[:, 2:])), dim=-1)  # headings in (-π, π]
+    result = reward_and_end(cfg, params, pose, pose_new, collided, reached, steps_done)
+    return pose_new, result, observe(params, pose_new, cfg.sensor_range, cfg.distance_input)

@@ -190,10 +190,12 @@ def near_contact(params: SelfAssemblyParams, path: Path) -> torch.Tensor:
     width, height = params.world_size
     wall = torch.minimum(torch.minimum(x_lo, width - x_hi), torch.minimum(y_lo, height - y_hi))
     tx, ty, tt = params.target
-    hx, hy = box_reach(torch.tensor(math.cos(tt)), torch.tensor(math.sin(tt)), params.target_half)
+    a, b = params.target_half
+    c, s = abs(math.cos(tt)), abs(math.sin(tt))
+    hx, hy = a * c + b * s, a * s + b * c  # the target's axis-aligned half-extents
     # Gap between the segment's bounding box and the target's, per axis (<= 0: they overlap).
-    gap_x = torch.maximum(x_lo - (tx + float(hx)), (tx - float(hx)) - x_hi)
-    gap_y = torch.maximum(y_lo - (ty + float(hy)), (ty - float(hy)) - y_hi)
+    gap_x = torch.maximum(x_lo - (tx + hx), (tx - hx) - x_hi)
+    gap_y = torch.maximum(y_lo - (ty + hy), (ty - hy) - y_hi)
     return torch.minimum(wall, torch.maximum(gap_x, gap_y)) <= reach
 
 

@@ -8,6 +8,7 @@ feed the same observation and reward functions, so their outputs differ only by 
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -45,6 +46,9 @@ class SelfAssemblyEnv(WorldsEnv):
     Args:
         backend: ``"torch"`` (the batched twin) or ``"pymunk"`` (the reference, CPU only);
             ``config.backend`` when omitted.
+        compile_step: run the step's pure arithmetic (:func:`twin_physics`, :func:`finish_step`)
+            through ``torch.compile`` (one-off compilation of some seconds; needs a C++
+            compiler on a CPU).
     """
 
     def __init__(
@@ -57,6 +61,7 @@ class SelfAssemblyEnv(WorldsEnv):
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
+        compile_step: bool = False,
     ):
         check_sizes(num_envs, n_agents, dtype)
         self.config = config if config is not None else SelfAssemblyConfig()
@@ -81,6 +86,11 @@ class SelfAssemblyEnv(WorldsEnv):
         self._components = dict.fromkeys(
             COMPONENTS, torch.zeros(e, dtype=dtype, device=self.device)
         )
+        twin, finish = twin_physics, finish_step
+        if compile_step:
+            twin, finish = (torch.compile(f, dynamic=False) for f in (twin, finish))
+        self._twin = functools.partial(twin, self.params)
+        self._finish = functools.partial(finish, self.params, self.config)
         self._worlds = None
         if backend == "pymunk":
             from sosrl.envs.self_assembly.pymunk_backend import PymunkWorlds
@@ -141,10 +151,7 @@ class SelfAssemblyEnv(WorldsEnv):
     def _physics(self, actions: torch.Tensor):
         """Pose where the step ended, velocity, and the wall / target contact flags."""
         if self._worlds is None:
-            vel = apply_pushes(self.params, self._pose, self._velocity, actions)
-            path = free_motion(self.params, self._pose, vel)
-            index, wall, target = first_contact(*contacts(self.params, path))
-            return pose_at(path, index), vel, wall, target
+            return self._twin(self._pose, self._velocity, actions)
         pose, vel, wall, target = self._worlds.step(actions.cpu().numpy())
 
         def t(x):
@@ -155,13 +162,46 @@ class SelfAssemblyEnv(WorldsEnv):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         actions = tensordict.get(("agents", "action"))
         pose_new, vel, wall, target = self._physics(actions)
-        pose_new = torch.cat((pose_new[:, :2], wrap_angle(pose_new[:, 2:])), dim=-1)
         self._steps = self._steps + 1
-        angles = alpha_beta(self.params, pose_new)  # shared by the reward and observation
-        comps, reward, terminated, truncated, outcome = reward_and_end(
-            self.config, self.params, self._pose, pose_new, wall, target, self._steps, angles
+        pose_new, comps, reward, terminated, truncated, outcome, self._obs = self._finish(
+            self._pose, pose_new, vel, wall, target, self._steps
         )
         self._pose, self._velocity, self._region = pose_new, vel, actions.clone()
-        self._obs = self._observe(pose_new, vel, angles)
         self._components = comps
         return self._output(outcome, terminated, truncated, reward)
+
+
+def twin_physics(
+    params: SelfAssemblyParams, pose: torch.Tensor, velocity: torch.Tensor, actions: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The torch twin's step (SPEC §3), pure: pushes, free motion, the first contact.
+
+    Returns the pose where the step ended ``[E, 3]``, the velocity ``[E, 3]`` and the wall and
+    target contact flags ``[E]``.
+    """
+    vel = apply_pushes(params, pose, velocity, actions)
+    path = free_motion(params, pose, vel)
+    index, wall, target = first_contact(*contacts(params, path))
+    return pose_at(path, index), vel, wall, target
+
+
+def finish_step(
+    params: SelfAssemblyParams,
+    cfg: SelfAssemblyConfig,
+    pose_old: torch.Tensor,
+    pose_new: torch.Tensor,
+    velocity: torch.Tensor,
+    wall: torch.Tensor,
+    target: torch.Tensor,
+    steps_done: torch.Tensor,
+):
+    """Everything after the physics, pure and shared by both back-ends (SPEC §3): the pose with
+    its heading wrapped, the reward terms, reward, terminated, truncated, outcome and the
+    observation ``[E, 29]``."""
+    pose_new = torch.cat((pose_new[:, :2], wrap_angle(pose_new[:, 2:])), dim=-1)
+    angles = alpha_beta(params, pose_new)  # shared by the reward and observation
+    comps, reward, terminated, truncated, outcome = reward_and_end(
+        cfg, params, pose_old, pose_new, wall, target, steps_done, angles
+    )
+    obs = observe(params, pose_new, velocity, cfg.sensor_range, cfg.velocity_scale, angles)
+    return pose_new, comps, reward, terminated, truncated, outcome, obs
