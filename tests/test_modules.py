@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from sosrl.envs import BoxPushingEnv
 from sosrl.modules import (
     BatchedDuelingQNet,
+    TensorOutModule,
     exploration,
     exploring_policy,
     greedy_actions,
@@ -27,12 +28,16 @@ def reference(net: BatchedDuelingQNet, k: int, x: torch.Tensor) -> torch.Tensor:
     return v + a - a.mean(-1, keepdim=True)
 
 
+@pytest.mark.parametrize("graph", [True, False], ids=["with_autograd", "no_grad"])
 @pytest.mark.parametrize("hidden", [(16,), (64, 128)])
-def test_matches_a_plain_mlp_per_network(hidden):
+def test_matches_a_plain_mlp_per_network(hidden, graph):
+    # Without autograd, mini-batches take the transposed (features-major) products.
     net = BatchedDuelingQNet(3, 2, 9, hidden, 6, dtype=torch.float64)
     x = torch.randn(5, 3, 2, 9, dtype=torch.float64)
-    q = net(x)
+    with torch.set_grad_enabled(graph):
+        q = net(x)
     assert q.shape == (5, 3, 2, 6)
+    assert q.requires_grad == graph
     for r in range(3):
         for n in range(2):
             assert torch.allclose(q[:, r, n], reference(net, r * 2 + n, x[:, r, n]))
@@ -177,3 +182,25 @@ def test_double_dqn_loss_runs():
         nxt[("agents", key)] = nxt[key][:, :, None].expand(-1, -1, 2, 1)
     out = loss(sample)["loss"]
     assert out.shape[:3] == (3, 2, 2) and torch.isfinite(out).all()
+
+
+def test_tensor_out_module_writes_what_tensordict_module_writes():
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    def split(x):
+        return x * 2, x.sum(-1, keepdim=True)
+
+    td = TensorDict({"agents": {"observation": torch.randn(4, 3, 9)}}, batch_size=[4])
+    keys = dict(in_keys=[("agents", "observation")], out_keys=[("agents", "a"), ("agents", "b")])
+    ours, stock = (
+        TensorOutModule(split, **keys)(td.clone()),
+        TensorDictModule(split, **keys)(td.clone()),
+    )
+    assert set(ours.keys(True, True)) == set(stock.keys(True, True))
+    assert (ours == stock).all()
+    # Outputs that are not plain tensors take the stock path.
+    nested = TensorOutModule(
+        lambda x: TensorDict(y=x, batch_size=x.shape[:1]), in_keys=["x"], out_keys=["out"]
+    )(TensorDict(x=torch.ones(2, 1), batch_size=[2]))
+    assert torch.equal(nested["out", "y"], torch.ones(2, 1))

@@ -3,8 +3,8 @@
 Both tasks hold ``E`` worlds of ``N`` agents with the same key layout: a shared observation per
 agent, six pushes, the team reward per agent, done flags, and an ``"info"`` group with the box's
 pose, the step count, the outcome and the weighted reward terms. :class:`WorldsEnv` builds those
-specs and output tensordicts, seeds the env's own generator, resets masked worlds, and handles
-partial resets without TorchRL's masked merge.
+specs and output tensordicts, seeds the env's own generator, resets masked worlds, and does a
+collector's partial resets directly rather than through TorchRL's generic reset and merge.
 """
 
 from __future__ import annotations
@@ -132,10 +132,13 @@ class WorldsEnv(EnvBase):
         info = {f"reward_{k}": v for k, v in self._components.items()}
         info.update(box_pose=self._pose.clone(), step_count=self._steps.clone(), outcome=outcome)
         info.update({name: getattr(self, f"_{name}").clone() for name in self._extra_info})
-        return TensorDict(
+        # Built without TensorDict's per-entry validation (the shapes are the specs', which
+        # `check_env_specs` tests hold the env to): it is most of the cost of this function.
+        new = TensorDict._new_unsafe
+        return new(
             {
-                "agents": TensorDict(agents, batch_size=(e, n), device=self.device),
-                "info": TensorDict(info, batch_size=(e,), device=self.device),
+                "agents": new(agents, batch_size=(e, n), device=self.device),
+                "info": new(info, batch_size=(e,), device=self.device),
                 "terminated": terminated[:, None],
                 "truncated": truncated[:, None],
                 "done": (terminated | truncated)[:, None],
@@ -144,21 +147,19 @@ class WorldsEnv(EnvBase):
             device=self.device,
         )
 
-    def _reset_worlds(self, tensordict: TensorDictBase | None) -> torch.Tensor:
-        """Reset the state of the masked worlds (all without a mask); returns the mask ``[E]``.
+    def _reset_worlds(self, mask: torch.Tensor) -> None:
+        """Reset the state of the worlds where ``mask`` ``[E]`` (bool) is set.
 
         Start pose, step count 0, regions drawn anew, the start observation, reward terms 0;
         worlds not reset keep everything, including the terms of the step that led there.
         The state tensors are replaced, never written in place: earlier outputs may hold views
         of them.
         """
-        e, n = self.num_envs, self.n_agents
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        m = torch.ones(e, dtype=torch.bool, device=self.device) if mask is None else mask.reshape(e)
+        n = self.n_agents
         # Rows written by index rather than a masked `where` over every world: far cheaper when
         # few worlds reset, as in a collector's partial resets. Regions are drawn for the reset
         # worlds only, in world order.
-        index = (m.nonzero(),)
+        index = (mask.nonzero(),)
         regions = torch.randint(
             N_ACTIONS, (index[0].shape[0], 1, n), generator=self.rng, device=self.device
         )
@@ -170,13 +171,32 @@ class WorldsEnv(EnvBase):
         self._components = {k: v.index_put(index, zero) for k, v in self._components.items()}
         for name in self._extra_info:  # velocities and the like start at rest
             setattr(self, f"_{name}", getattr(self, f"_{name}").index_put(index, zero))
-        return m
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        self._reset_worlds(tensordict)
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self._reset_worlds(every if mask is None else mask.reshape(self.num_envs))
         false = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         outcome = torch.full_like(self._steps, int(Outcome.RUNNING))
         return self._output(outcome, false, false, None)
+
+    def maybe_reset(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Reset the worlds that ``tensordict`` (a step's ``step_mdp`` output) marks done.
+
+        The same result as ``EnvBase.maybe_reset`` (a test holds the two equal), written
+        directly: the done worlds are reset and every entry the env produces is replaced by
+        the worlds' current data, which is fresh where a world was reset and what the step left
+        elsewhere. TorchRL's generic path (``reset`` with a ``"_reset"`` mask, then a merge of
+        its output) costs several times more, and it runs after nearly every step of a
+        collector over hundreds of worlds.
+        """
+        done = tensordict.get("done").reshape(self.num_envs)
+        if not done.any():
+            return tensordict
+        self._reset_worlds(done)
+        outcome = torch.where(done, int(Outcome.RUNNING), tensordict.get(("info", "outcome")))
+        false = torch.zeros_like(done)
+        return tensordict.update(self._output(outcome, false, false, None))
 
     def checkpoint_state(self) -> dict:
         """The worlds' state and the generator's, as plain tensors (for training checkpoints)."""

@@ -2,6 +2,7 @@
 
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import (
+    TensorOutModule,
     exploration,
     exploring_policy,
     greedy_actions,
@@ -11,6 +12,7 @@ from sosrl.modules.policy import (
 
 __all__ = [
     "BatchedDuelingQNet",
+    "TensorOutModule",
     "exploration",
     "exploring_policy",
     "greedy_actions",

@@ -31,6 +31,13 @@ def _fold_matrix(n_actions: int, device: torch.device, dtype: torch.dtype) -> to
     return _FOLDS[key]
 
 
+def _relu(x: torch.Tensor) -> torch.Tensor:
+    """ReLU in place on a product's fresh output: one pass less over the activations, the
+    costliest tensors of the update (autograd keeps ``relu_``'s result for its backward). Under
+    ``torch.compile`` the out-of-place form, which the compiler fuses without a copy back."""
+    return torch.relu(x) if torch.compiler.is_compiling() else x.relu_()
+
+
 class BatchedDuelingQNet(nn.Module):
     """``R × N`` independent dueling Q-networks: ``[..., R, N, F]`` → ``[..., R, N, A]``.
 
@@ -119,16 +126,41 @@ class BatchedDuelingQNet(nn.Module):
         # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
         x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
+        if x.shape[1] > 1 and not self._builds_graph(observation):
+            q = self._features_major(x.transpose(1, 2)).transpose(1, 2)
+        else:
+            q = self._rows_major(x)
+        return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
+
+    def _builds_graph(self, observation: torch.Tensor) -> bool:
+        return torch.is_grad_enabled() and (
+            observation.requires_grad or self.weights[0].requires_grad
+        )
+
+    def _rows_major(self, x: torch.Tensor) -> torch.Tensor:
+        """``[R·N, B, F]`` → ``[R·N, B, A]``: activations with one row per sample."""
         # Indexed one by one: slicing a ParameterList builds a new one, which wraps tensors
         # swapped in by `to_module` (a loss's target weights) as fresh Parameters that require
         # grad, so the target network would be differentiated too.
         for i in range(len(self.weights) - 1):
-            # In place on the product's fresh output: one pass less over the activations, the
-            # costliest tensors of the update (autograd keeps relu_'s result for its backward).
-            x = torch.baddbmm(self.biases[i], x, self.weights[i]).relu_()
+            x = _relu(torch.baddbmm(self.biases[i], x, self.weights[i]))
         bias, weight = self._dueling_head()
-        q = torch.baddbmm(bias, x, weight)  # [R·N, B, A]
-        return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
+        return torch.baddbmm(bias, x, weight)
+
+    def _features_major(self, x: torch.Tensor) -> torch.Tensor:
+        """``[R·N, F, B]`` → ``[R·N, A, B]``: the same products, transposed (``Wᵀ x``).
+
+        Used for mini-batches where no autograd graph is built (the target values): on a CPU
+        the narrow products (six actions) run much faster with the batch axis last, but their
+        backward pass is slower, so the update's own forward keeps the row-major form, as does
+        acting (one sample per network, where it gains nothing). Same values up to float
+        rounding.
+        """
+        for i in range(len(self.weights) - 1):
+            w, b = self.weights[i], self.biases[i]
+            x = _relu(torch.baddbmm(b.transpose(1, 2), w.transpose(1, 2), x))
+        bias, weight = self._dueling_head()
+        return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), x)
 
     def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
@@ -22,6 +23,32 @@ OBSERVATION = ("agents", "observation")
 ACTION = ("agents", "action")
 ACTION_VALUE = ("agents", "action_value")
 CHOSEN_ACTION_VALUE = ("agents", "chosen_action_value")
+
+
+class TensorOutModule(TensorDictModule):
+    """A ``TensorDictModule`` whose function returns plain tensors, set straight into the
+    tensordict.
+
+    The same result as ``TensorDictModule``: tensordict 0.14 passes each output through
+    ``TensorDict.from_any``, which returns a tensor unchanged but first looks for pandas on the
+    import path on every call (a call took about 120 µs with it and 30 µs without, here; the
+    trainer calls its Q-modules five times per env step). Anything other than a plain tensor
+    takes the stock path.
+    """
+
+    def _write_to_tensordict(
+        self, tensordict: TensorDictBase, tensors, tensordict_out=None, out_keys=None
+    ) -> TensorDictBase:
+        plain = all(type(t) is torch.Tensor for t in tensors)
+        if not plain or tensordict_out is not None or self.inplace is not True:
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        keys = self.out_keys_source if out_keys is None else out_keys
+        if len(keys) != len(tensors):
+            raise RuntimeError(f"{len(tensors)} outputs for out_keys {keys}")
+        for key, tensor in zip(keys, tensors, strict=True):
+            if key != "_":
+                tensordict.set(key, tensor)
+        return tensordict
 
 
 def q_net_for_env(
@@ -58,7 +85,7 @@ def q_actor(net: BatchedDuelingQNet, action_spec: Composite) -> QValueActor:
 
     ``action_spec`` is the env's full action spec (``env.full_action_spec``).
     """
-    module = TensorDictModule(net, in_keys=[OBSERVATION], out_keys=[ACTION_VALUE])
+    module = TensorOutModule(net, in_keys=[OBSERVATION], out_keys=[ACTION_VALUE])
     return QValueActor(
         module,
         spec=action_spec.clone(),

@@ -20,7 +20,8 @@ from tensordict import TensorDict
 
 from sosrl.trainers.learner import Learner
 
-FORMAT = "sosrl.checkpoint/1"
+FORMAT = "sosrl.checkpoint/2"
+"""Version 2: replay memories stored as packed transitions (see :mod:`~sosrl.trainers.replay`)."""
 
 
 def save_checkpoint(learner: Learner, path: str | Path) -> Path:
@@ -74,6 +75,12 @@ def load_checkpoint(learner: Learner, path: str | Path) -> None:
             f"{path}: not a readable sosrl checkpoint ({type(err).__name__})"
         ) from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
+        found = state.get("format") if isinstance(state, dict) else None
+        if isinstance(found, str) and found.startswith("sosrl.checkpoint/"):
+            raise ValueError(
+                f"{path}: checkpoint format {found} was written by another sosrl version; "
+                f"this one reads {FORMAT}"
+            )
         raise ValueError(f"{path}: not a sosrl checkpoint (format {FORMAT} expected)")
     device = learner.env.device
     try:

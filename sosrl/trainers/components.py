@@ -11,12 +11,12 @@ from collections.abc import Callable
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE
+from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
 from sosrl.trainers.config import TrainConfig
 
 
@@ -51,7 +51,7 @@ def loss_value_network(actor: QValueActor, double_dqn: bool) -> TensorDictModule
     if double_dqn:
         return actor
     q_module = actor[0]  # the TensorDictModule around the Q-network
-    head = TensorDictModule(_max_value, in_keys=[ACTION_VALUE], out_keys=[CHOSEN_ACTION_VALUE])
+    head = TensorOutModule(_max_value, in_keys=[ACTION_VALUE], out_keys=[CHOSEN_ACTION_VALUE])
     return TensorDictSequential(q_module, head)
 
 

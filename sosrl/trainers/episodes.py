@@ -28,13 +28,16 @@ class EpisodeLog:
 
     def __init__(self, runs: int, budget: int, components: tuple[str, ...]):
         self.runs, self.budget, self.components = runs, budget, components
-        self.returns = torch.zeros(runs, budget)
-        self.terms = {name: torch.zeros(runs, budget) for name in components}
+        # Return and reward terms side by side, so that one write records them all: `returns`
+        # and `terms[name]` are views of it.
+        self._values = torch.zeros(runs, budget, 1 + len(components))
+        self.returns = self._values[..., 0]
+        self.terms = {name: self._values[..., 1 + i] for i, name in enumerate(components)}
         self.lengths = torch.zeros(runs, budget, dtype=torch.int32)
         self.outcomes = torch.zeros(runs, budget, dtype=torch.int8)
         self.count = torch.zeros(runs, dtype=torch.long)
-        self._ret = torch.zeros(runs)
-        self._terms = torch.zeros(runs, len(components))
+        self._running = torch.zeros(runs, 1 + len(components))  # the open episodes' sums
+        self._ret, self._terms = self._running[:, 0], self._running[:, 1:]
 
     @property
     def finished(self) -> torch.Tensor:
@@ -48,31 +51,28 @@ class EpisodeLog:
             ``[R]`` bool, True for the runs whose last budgeted episode ended at this step.
         """
         nxt = batch.get("next")
-        reward = nxt.get(("agents", "reward"))[:, 0, 0, 0].float().cpu()  # team reward
-        terms = torch.stack(
-            [nxt.get(("info", f"reward_{n}"))[:, 0].float().cpu() for n in self.components], -1
+        step = torch.stack(  # [R, 1 + terms]: the team reward, then each weighted term
+            [
+                nxt.get(("agents", "reward"))[:, 0, 0, 0],
+                *(nxt.get(("info", f"reward_{n}"))[:, 0] for n in self.components),
+            ],
+            -1,
         )
-        self._ret += reward
-        self._terms += terms
+        self._running += step.to(self._running)
         done = nxt.get("done")[:, 0, 0].cpu()
-        open_ = done & ~self.finished
+        open_ = done & (self.count < self.budget)
+        just = torch.zeros(self.runs, dtype=torch.bool)
         if open_.any():
             runs = open_.nonzero().squeeze(-1)
             slots = self.count[runs]
-            self.returns[runs, slots] = self._ret[runs]
-            for i, name in enumerate(self.components):
-                self.terms[name][runs, slots] = self._terms[runs, i]
+            self._values[runs, slots] = self._running[runs]
             self.lengths[runs, slots] = nxt.get(("info", "step_count"))[:, 0].cpu()[runs].int()
             self.outcomes[runs, slots] = (
                 nxt.get(("info", "outcome"))[:, 0].cpu()[runs].to(torch.int8)
             )
-            before = self.finished.clone()
             self.count[runs] += 1
-            just = self.finished & ~before
-        else:
-            just = torch.zeros(self.runs, dtype=torch.bool)
-        self._ret[done] = 0.0
-        self._terms[done] = 0.0
+            just[runs] = self.count[runs] >= self.budget
+        self._running.masked_fill_(done[:, None], 0.0)
         return just
 
     def window_per_run(self, since: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -6,6 +6,11 @@ is the FIFO memory of agent ``n`` of run ``r``, written one env step at a time. 
 among its filled rows, so each learner trains on its own memory only. ``ReplayBuffer`` is used
 rather than ``TensorDictReplayBuffer``, whose ``extend`` of a ``[K, 1]`` step into a 2-d storage
 fails in torchrl 0.14; it returns TensorDicts all the same.
+
+Each transition is stored packed, as one row of numbers under the key ``"transition"`` (see
+:func:`transitions`): a mini-batch of all ``R·N`` memories is then one gather from the
+storage instead of one per field, which is most of the cost of sampling on a CPU.
+:func:`sample_for_loss` unpacks it into the TensorDict that ``DQNLoss`` reads.
 """
 
 from __future__ import annotations
@@ -14,6 +19,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
+
+TRANSITION = "transition"
+"""The storage's one entry: packed transitions ``[rows, R·N, 2F + 4]``."""
 
 
 class PerNetworkSampler(Sampler):
@@ -85,46 +93,80 @@ def filled_rows(buffer: ReplayBuffer) -> int:
 
 
 def transitions(batch: TensorDictBase) -> TensorDict:
-    """One collector step ``[R, 1]`` as per-agent transitions ``[R·N, 1]`` for the buffer.
+    """One collector step ``[R, 1]`` as packed per-agent transitions ``[R·N, 1]`` for the buffer.
 
-    Observation, action, next observation and the team reward per agent; ``done`` and
-    ``terminated`` are copied to every agent (SPEC §1: agents share state and reward).
+    Each agent's transition is one row of ``2F + 4`` numbers under ``"transition"``, in the
+    observations' dtype: observation ``[0, F)``, action ``F``, next observation
+    ``[F + 1, 2F + 1)``, reward ``2F + 1``, done ``2F + 2``, terminated ``2F + 3``. The team's
+    ``done`` and ``terminated`` are copied to every agent (SPEC §1: agents share state and
+    reward). Actions (small integers) and flags (0 or 1) are exact in any float dtype, so
+    :func:`unpack_transitions` gives back exactly what was stored.
     """
-    runs, agents = (
-        batch.get(("agents", "action")).shape[0],
-        batch.get(("agents", "action")).shape[-1],
-    )
+    obs = batch.get(("agents", "observation"))  # [R, 1, N, F]
+    runs, agents = obs.shape[0], obs.shape[2]
     k = runs * agents
 
     def per_agent(key) -> torch.Tensor:  # [R, 1, N, ...] -> [R·N, 1, ...]
-        x = batch.get(key)
-        return x.transpose(1, 2).reshape(k, 1, *x.shape[3:])
+        return batch.get(key).transpose(1, 2).reshape(k, 1, -1).to(obs.dtype)
 
     def shared(key) -> torch.Tensor:  # [R, 1, 1] -> [R·N, 1, 1]
-        x = batch.get(key)
-        return x[:, None].expand(runs, agents, *x.shape[1:]).reshape(k, *x.shape[1:])
+        x = batch.get(key).to(obs.dtype)
+        return x[:, None].expand(runs, agents, 1, 1).reshape(k, 1, 1)
 
-    return TensorDict(
+    rows = torch.cat(
+        (
+            per_agent(("agents", "observation")),
+            per_agent(("agents", "action")),
+            per_agent(("next", "agents", "observation")),
+            per_agent(("next", "agents", "reward")),
+            shared(("next", "done")),
+            shared(("next", "terminated")),
+        ),
+        dim=-1,
+    )
+    return TensorDict({TRANSITION: rows}, batch_size=(k, 1), device=batch.device)
+
+
+def unpack_transitions(rows: torch.Tensor) -> TensorDict:
+    """Packed rows ``[..., 2F + 4]`` (see :func:`transitions`) as a TensorDict of batch
+    ``[...]``: ``("agents", "observation" | "action")`` and ``("next", "agents", "observation" |
+    "reward" | "done" | "terminated")``, the keys ``DQNLoss`` reads. Observations and rewards
+    are views of ``rows``; actions are long and flags bool."""
+    width = rows.shape[-1]
+    if width < 6 or width % 2:
+        raise ValueError(f"packed transitions have an even width 2F + 4 >= 6, got {width}")
+    f = (width - 4) // 2
+    flags = rows[..., 2 * f + 2 :] != 0  # [..., 2]: done, terminated
+    batch, device = rows.shape[:-1], rows.device
+    # Built without per-entry validation: every entry has the batch shape by construction.
+    new = TensorDict._new_unsafe
+    agents = new(
+        {"observation": rows[..., :f], "action": rows[..., f].long()},
+        batch_size=batch,
+        device=device,
+    )
+    next_agents = new(
         {
-            "agents": {
-                "observation": per_agent(("agents", "observation")),
-                "action": per_agent(("agents", "action")),
-            },
-            "next": {
-                "agents": {
-                    "observation": per_agent(("next", "agents", "observation")),
-                    "reward": per_agent(("next", "agents", "reward")),
-                    "done": shared(("next", "done")),
-                    "terminated": shared(("next", "terminated")),
-                }
-            },
+            "observation": rows[..., f + 1 : 2 * f + 1],
+            "reward": rows[..., 2 * f + 1 : 2 * f + 2],
+            "done": flags[..., :1],
+            "terminated": flags[..., 1:],
         },
-        batch_size=(k, 1),
-        device=batch.device,
+        batch_size=batch,
+        device=device,
+    )
+    return new(
+        {"agents": agents, "next": new({"agents": next_agents}, batch_size=batch, device=device)},
+        batch_size=batch,
+        device=device,
     )
 
 
 def sample_for_loss(buffer: ReplayBuffer, runs: int, agents: int) -> TensorDictBase:
-    """A mini-batch for every network, shaped ``[B, R, N]`` as the loss expects."""
-    sample = buffer.sample()
-    return sample.reshape(runs, agents, -1).permute(2, 0, 1)
+    """A mini-batch for every network, shaped ``[B, R, N]`` as the loss expects.
+
+    The sample's rows come grouped by memory (network-major), so the ``[B, R, N]`` fields are
+    views of ``[R, N, B]`` data: the networks read them without a copy.
+    """
+    rows = buffer.sample().get(TRANSITION)  # [R·N·B, 2F + 4]
+    return unpack_transitions(rows.reshape(runs, agents, -1, rows.shape[-1]).permute(2, 0, 1, 3))

@@ -128,25 +128,15 @@ class SelfAssemblyEnv(WorldsEnv):
         cfg = self.config
         return observe(self.params, pose, vel, cfg.sensor_range, cfg.velocity_scale, angles)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        out = super()._reset(tensordict, **kwargs)
+    def _reset_worlds(self, mask: torch.Tensor) -> None:
+        super()._reset_worlds(mask)
         if self._worlds is not None:  # place the reset worlds' pymunk bodies too
-            m = (
-                torch.ones(self.num_envs, dtype=torch.bool)
-                if tensordict is None
-                else (
-                    tensordict.get("_reset", torch.ones(self.num_envs, 1, dtype=torch.bool))
-                    .reshape(-1)
-                    .cpu()
-                )
-            )
-            worlds = m.nonzero().flatten().numpy()
+            m = mask.cpu()
             self._worlds.set_state(
-                worlds,
+                m.nonzero().flatten().numpy(),
                 self._pose.cpu()[m].double().numpy(),
                 self._velocity.cpu()[m].double().numpy(),
             )
-        return out
 
     def _physics(self, actions: torch.Tensor):
         """Pose where the step ended, velocity, and the wall / target contact flags."""
