@@ -135,3 +135,20 @@ def test_render_self_assembly(tmp_path, capsys):
         == 2
     )
     assert not (tmp_path / "x.png").exists()
+
+
+def test_side_by_side_timing_takes_turns_and_warms_up_each_loop():
+    from sosrl.bench.training import Loop, time_side_by_side
+
+    calls: list[str] = []
+
+    def loop(name, warmup):
+        return Loop(name, 1, lambda: calls.append(name), warmup=warmup)
+
+    loops = [loop("a", 3), loop("b", 5), loop("c", 0)]
+    seconds = time_side_by_side(loops, min_time=0.0, device="cpu", rounds=3)
+    assert set(seconds) == {"a", "b", "c"} and all(s > 0 for s in seconds.values())
+    assert calls[:8] == ["a"] * 3 + ["b"] * 5  # every warm-up before any timing
+    timed = calls[8:]
+    firsts = [timed[i] for i in range(len(timed)) if i == 0 or timed[i] != timed[i - 1]]
+    assert firsts == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]  # the order rotates

@@ -11,10 +11,14 @@ step of each of the run's N agents.
 * ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of loss and backward).
 * ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
   forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
+
+At each R the floor and the trainer are timed in turns (:func:`bench_side_by_side`), so that the
+ratio of their times is not moved by the drift of a shared machine's speed.
 """
 
 from __future__ import annotations
 
+import statistics
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -47,32 +51,64 @@ class TrainBenchResult:
         return asdict(self)
 
 
+@dataclass
+class Loop:
+    """One benchmarked training loop: ``step()`` is one env step of every run with its
+    updates; ``close()`` releases what the loop holds."""
+
+    name: str
+    runs: int
+    step: Callable[[], None]
+    warmup: int
+    close: Callable[[], None] = lambda: None
+
+
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
 def _timed(step: Callable[[], None], min_time: float, device: str, warmup: int) -> float:
     """Seconds per call of ``step`` after ``warmup`` calls, timed for at least ``min_time``."""
-
-    def sync() -> None:
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-
     for _ in range(warmup):
         step()
-    sync()
+    _sync(device)
     n, start = 0, time.perf_counter()
     while True:
         step()
         n += 1
         if n % 10 == 0:
-            sync()
+            _sync(device)
             elapsed = time.perf_counter() - start
             if elapsed >= min_time:
                 return elapsed / n
+
+
+def time_side_by_side(
+    loops: list[Loop], min_time: float, device: str, rounds: int = 5
+) -> dict[str, float]:
+    """Seconds per step of each loop, timed in turns: ``rounds`` rounds of ``min_time /
+    rounds`` seconds per loop, the order rotating each round, and the median round kept.
+
+    A shared machine's speed drifts by tens of percent within minutes; timing loops one after
+    another would let that drift into their ratios, taking turns keeps it out.
+    """
+    for loop in loops:
+        for _ in range(loop.warmup):
+            loop.step()
+    _sync(device)
+    per_round: dict[str, list[float]] = {loop.name: [] for loop in loops}
+    for r in range(rounds):
+        for loop in loops[r % len(loops) :] + loops[: r % len(loops)]:
+            per_round[loop.name].append(_timed(loop.step, min_time / rounds, device, warmup=2))
+    return {name: statistics.median(times) for name, times in per_round.items()}
 
 
 def _row(name: str, runs: int, agents: int, device: str, seconds: float) -> TrainBenchResult:
     return TrainBenchResult(name, "train", runs, agents, device, runs / seconds, seconds * 1e3)
 
 
-def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> TrainBenchResult:
+def stock_loop(agents: int = 5, device: str = "cpu") -> Loop:
     """A stock TorchRL IQL loop for one run (see the module docstring)."""
     torch.manual_seed(0)
     env = BoxPushingEnv(1, agents, device=device, seed=0)
@@ -132,16 +168,12 @@ def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> 
             optim.step()
         target.step()
 
-    seconds = _timed(step, min_time, device, warmup=40)
-    collector.shutdown()
-    return _row("stock_torchrl", 1, agents, device, seconds)
+    return Loop("stock_torchrl", 1, step, warmup=40, close=collector.shutdown)
 
 
-def bench_sosrl(
-    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, compile: bool = False
-) -> TrainBenchResult:
+def sosrl_loop(runs: int, agents: int = 5, device: str = "cpu", compile: bool = False) -> Loop:
     """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs
-    (with ``compile``, the ``train.compile`` update; compilation happens in the warm-up)."""
+    (with ``compile``, ``train.compile=true``; compilation happens in the warm-up)."""
     from sosrl.experiment import load_config
     from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
@@ -154,14 +186,12 @@ def bench_sosrl(
     def step() -> None:
         iteration(learner, next(batches), cfg.train.batch_size)
 
-    seconds = _timed(step, min_time, device, warmup=100)  # past the first updates' warm-up
-    learner.collector.shutdown()
-    return _row("sosrl_compiled" if compile else "sosrl", runs, agents, device, seconds)
+    name = "sosrl_compiled" if compile else "sosrl"
+    # Warm-up past the first updates (and, compiled, past compilation).
+    return Loop(name, runs, step, warmup=100, close=learner.collector.shutdown)
 
 
-def bench_floor(
-    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, batch: int = 32
-) -> TrainBenchResult:
+def floor_loop(runs: int, agents: int = 5, device: str = "cpu", batch: int = 32) -> Loop:
     """The bare update arithmetic for R × N networks on ready-made mini-batches."""
     gen = torch.Generator().manual_seed(0)
     net = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
@@ -182,11 +212,57 @@ def bench_floor(
 
     def step() -> None:
         with torch.no_grad():
-            y = reward + 0.99 * (~terminated) * target(nxt).max(-1).values
+            y = reward + 0.99 * (~terminated) * target(nxt).amax(-1)
         q = net(obs).gather(-1, action[..., None])[..., 0]
         loss = ((q - y) ** 2).mean(0).sum()
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
 
-    return _row("floor", runs, agents, device, _timed(step, min_time, device, warmup=10))
+    return Loop("floor", runs, step, warmup=10)
+
+
+def _alone(loop: Loop, agents: int, device: str, min_time: float) -> TrainBenchResult:
+    try:
+        seconds = _timed(loop.step, min_time, device, loop.warmup)
+    finally:
+        loop.close()
+    return _row(loop.name, loop.runs, agents, device, seconds)
+
+
+def bench_stock(agents: int = 5, device: str = "cpu", min_time: float = 2.0) -> TrainBenchResult:
+    """Time :func:`stock_loop` alone."""
+    return _alone(stock_loop(agents, device), agents, device, min_time)
+
+
+def bench_sosrl(
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, compile: bool = False
+) -> TrainBenchResult:
+    """Time :func:`sosrl_loop` alone."""
+    return _alone(sosrl_loop(runs, agents, device, compile), agents, device, min_time)
+
+
+def bench_floor(
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0
+) -> TrainBenchResult:
+    """Time :func:`floor_loop` alone."""
+    return _alone(floor_loop(runs, agents, device), agents, device, min_time)
+
+
+def bench_side_by_side(
+    runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, compile: bool = False
+) -> dict[str, TrainBenchResult]:
+    """The floor and sosrl's trainer (and, with ``compile``, the compiled trainer) at R runs,
+    timed in turns (:func:`time_side_by_side`) so that their ratio is measured at one machine
+    speed. ``min_time`` seconds per loop. Keyed by row name."""
+    if compile:  # compiled afresh, as a training process would, not beside the graphs of
+        torch._dynamo.reset()  # other sizes (whose guards would be checked first)
+    loops = [floor_loop(runs, agents, device), sosrl_loop(runs, agents, device)]
+    if compile:
+        loops.append(sosrl_loop(runs, agents, device, compile=True))
+    try:
+        seconds = time_side_by_side(loops, min_time, device)
+    finally:
+        for loop in loops:
+            loop.close()
+    return {name: _row(name, runs, agents, device, s) for name, s in seconds.items()}

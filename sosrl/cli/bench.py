@@ -19,7 +19,7 @@ import torch
 
 from sosrl.bench import ENV_BENCHES
 from sosrl.bench.envs import COMPILABLE
-from sosrl.bench.training import bench_floor, bench_sosrl, bench_stock
+from sosrl.bench.training import bench_side_by_side, bench_stock
 from sosrl.cli.common import output_path
 from sosrl.config import ConfigError
 
@@ -138,14 +138,14 @@ def _train_part(
     )
     ratios: dict[str, dict[int, tuple[float, float]]] = {"sosrl": {}, "sosrl_compiled": {}}
     for r in runs:
-        floor = bench_floor(r, n, device=dev, min_time=min_time)
-        for compiled in (False, True) if args.compile else (False,):
-            ours = bench_sosrl(r, n, device=dev, min_time=min_time, compile=compiled)
+        timed = bench_side_by_side(r, n, device=dev, min_time=min_time, compile=args.compile)
+        floor = timed.pop("floor")
+        for ours in timed.values():
             speedup = ours.run_steps_per_s / stock.run_steps_per_s
             fraction = floor.ms_per_step / ours.ms_per_step
             ratios[ours.name][r] = (speedup, fraction)
             rows.append(ours.to_json())
-            label = "sosrl (compiled)" if compiled else "sosrl"
+            label = "sosrl (compiled)" if ours.name == "sosrl_compiled" else "sosrl"
             print(
                 f"{label:<20}{r:>6}{ours.run_steps_per_s:>14,.0f}{ours.ms_per_step:>10.2f}"
                 f"{speedup:>10.1f}{fraction:>13.2f}"
