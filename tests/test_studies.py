@@ -98,6 +98,16 @@ def test_rerun_skips_finished_cells_and_resumes_missing_work(tiny_study, capsys)
     assert (study_dir / "cells" / "n_agents=3" / "eval" / "results.json").is_file()
 
 
+def test_the_same_study_resumes_under_another_spelling_of_out(tiny_study, monkeypatch, capsys):
+    cfg, study_dir = tiny_study
+    nets = study_dir / "cells" / "n_agents=2" / "networks.pt"
+    before = nets.stat().st_mtime_ns
+    monkeypatch.chdir(study_dir.parent.parent)  # --out as a relative path this time
+    assert main(["study", cfg, "--out", f"./{study_dir.parent.name}/.", "--no-progress"]) == 0
+    assert "holds another config" not in capsys.readouterr().err
+    assert nets.stat().st_mtime_ns == before  # nothing trained again
+
+
 def test_a_study_directory_refuses_a_different_study(tiny_study, tmp_path):
     _, study_dir = tiny_study
     other = write(tmp_path, {**TINY, "overrides": {**TINY["overrides"], "train.runs": 3}})

@@ -74,7 +74,7 @@ def prepare(
     for cell in cells:  # a cell directory must hold this cell's config, or nothing
         cell_dir = study_dir / "cells" / cell.id
         cfg_file = cell_dir / "config.yaml"
-        if cfg_file.is_file() and load_config(str(cfg_file)) != cell.config:
+        if cfg_file.is_file() and _unplaced(load_config(str(cfg_file))) != _unplaced(cell.config):
             raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
         if not (cell_dir / "cell.yaml").is_file():  # the grid values, for the report
             cell_dir.mkdir(parents=True, exist_ok=True)
@@ -138,6 +138,15 @@ def run_study(
 
     (backend or LocalBackend()).run(cells, job)
     return study_dir
+
+
+def _unplaced(cfg):
+    """A cell's config without where it lies (``train.out_dir`` and ``name``): the same study
+    reached by another spelling of ``--out`` (relative, absolute, through a link) or moved
+    elsewhere holds the same cells."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, out_dir="", name=""))
 
 
 def _placed(cell: Cell, study_dir: Path) -> Cell:
