@@ -298,9 +298,12 @@ def test_episode_log_records_budgeted_episodes_and_windows():
 
 
 def test_compiled_update_follows_the_eager_one():
+    from torch._dynamo.utils import counters
+
     from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
 
+    counters.clear()
     nets = []
     for compiled in (False, True):
         cfg = load_config(
@@ -312,6 +315,8 @@ def test_compiled_update_follows_the_eager_one():
         learner.collector.shutdown()
         nets.append((learner.net, losses[-1]))
     (eager, eager_loss), (compiled, compiled_loss) = nets
+    # Unpacking, loss and backward pass compile into one graph: no break at `backward()`.
+    assert not counters["graph_break"], dict(counters["graph_break"])
     assert compiled_loss.shape == (6,)
     assert torch.allclose(eager_loss, compiled_loss, rtol=1e-4, atol=1e-6)
     for p, q in zip(eager.parameters(), compiled.parameters(), strict=True):

@@ -31,6 +31,16 @@ def _fold_matrix(n_actions: int, device: torch.device, dtype: torch.dtype) -> to
     return _FOLDS[key]
 
 
+def _affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``bias + x @ weight`` for stacked networks. Eager, one ``baddbmm``. Under
+    ``torch.compile`` a plain product and an addition, which the compiler fuses with the ReLU
+    that follows: ``baddbmm`` would first copy the broadcast bias into its output, one more pass
+    over the activations (about a tenth of a compiled update)."""
+    if torch.compiler.is_compiling():
+        return torch.bmm(x, weight) + bias
+    return torch.baddbmm(bias, x, weight)
+
+
 def _relu(x: torch.Tensor) -> torch.Tensor:
     """ReLU in place on a product's fresh output: one pass less over the activations, the
     costliest tensors of the update (autograd keeps ``relu_``'s result for its backward). Under
@@ -143,9 +153,9 @@ class BatchedDuelingQNet(nn.Module):
         # swapped in by `to_module` (a loss's target weights) as fresh Parameters that require
         # grad, so the target network would be differentiated too.
         for i in range(len(self.weights) - 1):
-            x = _relu(torch.baddbmm(self.biases[i], x, self.weights[i]))
+            x = _relu(_affine(self.biases[i], x, self.weights[i]))
         bias, weight = self._dueling_head()
-        return torch.baddbmm(bias, x, weight)
+        return _affine(bias, x, weight)
 
     def _features_major(self, x: torch.Tensor) -> torch.Tensor:
         """``[R·N, F, B]`` → ``[R·N, A, B]``: the same products, transposed (``Wᵀ x``).
@@ -158,9 +168,9 @@ class BatchedDuelingQNet(nn.Module):
         """
         for i in range(len(self.weights) - 1):
             w, b = self.weights[i], self.biases[i]
-            x = _relu(torch.baddbmm(b.transpose(1, 2), w.transpose(1, 2), x))
+            x = _relu(_affine(b.transpose(1, 2), w.transpose(1, 2), x))
         bias, weight = self._dueling_head()
-        return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), x)
+        return _affine(bias.transpose(1, 2), weight.transpose(1, 2), x)
 
     def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the

@@ -18,6 +18,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
 from sosrl.trainers.config import TrainConfig
+from sosrl.trainers.replay import unpack_transitions
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
@@ -79,7 +80,7 @@ def make_target_updater(loss: DQNLoss, every: int) -> HardUpdate:
 
 
 def update_step(
-    loss: DQNLoss, optim: torch.optim.Optimizer, sample, batch_size: int
+    loss: DQNLoss, optim: torch.optim.Optimizer, sample: TensorDictBase, batch_size: int
 ) -> torch.Tensor:
     """One gradient step of every network on its own mini-batch ``sample`` ``[B, R, N]``.
 
@@ -87,31 +88,56 @@ def update_step(
     each network's gradient is that of its own loss alone (no mean over runs rescales it, and no
     global norm clipping couples them). Returns the per-network losses ``[R·N]``.
     """
-    return make_update(loss, optim, batch_size)(sample)
+    optim.zero_grad(set_to_none=True)
+    losses = _loss_and_gradients(loss, sample, batch_size)
+    optim.step()
+    return losses
+
+
+def _loss_and_gradients(loss: DQNLoss, sample: TensorDictBase, batch_size: int) -> torch.Tensor:
+    per_network = loss(sample)["loss"].reshape(batch_size, -1).mean(0)
+    per_network.sum().backward()
+    return per_network.detach()
 
 
 def make_update(
     loss: DQNLoss, optim: torch.optim.Optimizer, batch_size: int, compile: bool = False
-) -> Callable[[TensorDictBase], torch.Tensor]:
-    """:func:`update_step` as a function of the mini-batch alone.
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """:func:`update_step` as a function of a packed mini-batch alone.
 
-    With ``compile``, the loss and its backward pass go through ``torch.compile`` (TorchInductor,
-    which needs a C++ compiler on a CPU), as TorchRL's own reference scripts offer: about a
-    third faster per update on a CPU, after a one-off compilation of some seconds at the first
-    update. Adam stays eager (it is already one fused kernel). Results agree with the eager
-    update to float rounding.
+    The returned ``update(rows)`` takes the replay buffer's packed transitions ``[B, R, N,
+    2F + 4]`` (:func:`~sosrl.trainers.replay.sample_rows`), unpacks them into the TensorDict
+    ``DQNLoss`` reads, and takes one gradient step of every network; it returns the per-network
+    losses ``[R·N]``.
+
+    With ``compile``, unpacking, the loss and its backward pass go through ``torch.compile``
+    (TorchInductor, which needs a C++ compiler on a CPU), as TorchRL's own reference scripts
+    offer, after a one-off compilation of some seconds at the first update. The backward pass is
+    traced into the same graph as the loss (Dynamo's ``trace_autograd_ops``; without it Dynamo
+    breaks the graph at ``backward()``), and the input is one tensor rather than a TensorDict,
+    whose guards cost more to check: together about a fifth faster per update on a CPU than the
+    loss compiled alone. Adam stays eager (its fused kernel is not traced). Results agree with
+    the eager update to float rounding.
     """
 
-    def loss_and_gradients(sample: TensorDictBase) -> torch.Tensor:
-        per_network = loss(sample)["loss"].reshape(batch_size, -1).mean(0)
-        per_network.sum().backward()
-        return per_network.detach()
+    def loss_and_gradients(rows: torch.Tensor) -> torch.Tensor:
+        return _loss_and_gradients(loss, unpack_transitions(rows), batch_size)
 
-    forward_backward = torch.compile(loss_and_gradients) if compile else loss_and_gradients
+    if compile:
+        import torch._dynamo
 
-    def update(sample: TensorDictBase) -> torch.Tensor:
+        compiled = torch.compile(loss_and_gradients)
+        tracing_backward = torch._dynamo.config.patch(trace_autograd_ops=True)
+
+        def forward_backward(rows: torch.Tensor) -> torch.Tensor:
+            with tracing_backward:  # holds for any recompilation too
+                return compiled(rows)
+    else:
+        forward_backward = loss_and_gradients
+
+    def update(rows: torch.Tensor) -> torch.Tensor:
         optim.zero_grad(set_to_none=True)
-        losses = forward_backward(sample)
+        losses = forward_backward(rows)
         optim.step()
         return losses
 

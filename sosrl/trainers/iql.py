@@ -28,7 +28,7 @@ from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.learner import Learner, build_learner, snapshot
-from sosrl.trainers.replay import filled_rows, sample_for_loss, transitions
+from sosrl.trainers.replay import filled_rows, sample_rows, transitions, unpack_transitions
 
 if TYPE_CHECKING:
     from sosrl.experiment import ExperimentConfig
@@ -122,7 +122,8 @@ def train(
 def iteration(learner: Learner, batch, batch_size: int):
     """One env step of every run: store it, anneal ε, record episodes, update, copy targets.
 
-    Returns ``(env steps so far, the mini-batch or None, per-network losses or None)``.
+    Returns ``(env steps so far, the packed mini-batch ``[B, R, N, 2F + 4]`` or None,
+    per-network losses or None)``.
     """
     learner.env_steps += 1
     learner.buffer.extend(transitions(batch))
@@ -132,7 +133,7 @@ def iteration(learner: Learner, batch, batch_size: int):
         snapshot(learner.final, learner.net, just_done)
     sample = losses = None
     if filled_rows(learner.buffer) >= batch_size:
-        sample = sample_for_loss(learner.buffer, learner.net.n_runs, learner.net.n_agents)
+        sample = sample_rows(learner.buffer, learner.net.n_runs, learner.net.n_agents)
         losses = learner.update(sample)
     learner.target.step()  # copies every target_update env steps
     return learner.env_steps, sample, losses
@@ -155,8 +156,9 @@ def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger
 
 
 @torch.no_grad()
-def _mean_q(net: BatchedDuelingQNet, sample) -> float:
-    """Mean Q of the actions taken in a mini-batch, after the update."""
+def _mean_q(net: BatchedDuelingQNet, rows: torch.Tensor) -> float:
+    """Mean Q of the actions taken in a packed mini-batch, after the update."""
+    sample = unpack_transitions(rows)
     q = net(sample.get(("agents", "observation")))
     return float(q.gather(-1, sample.get(("agents", "action"))[..., None]).mean())
 

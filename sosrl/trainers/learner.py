@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import torch
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
@@ -52,8 +51,9 @@ class Learner:
     loss: DQNLoss
     target: HardUpdate
     optim: torch.optim.Optimizer
-    update: Callable[[TensorDictBase], torch.Tensor]
-    """One gradient step of every network on a mini-batch ``[B, R, N]``; per-network losses."""
+    update: Callable[[torch.Tensor], torch.Tensor]
+    """One gradient step of every network on a packed mini-batch ``[B, R, N, 2F + 4]``;
+    per-network losses (see :func:`~sosrl.trainers.components.make_update`)."""
     buffer: ReplayBuffer
     collector: Collector
     log: EpisodeLog

@@ -10,7 +10,8 @@ fails in torchrl 0.14; it returns TensorDicts all the same.
 Each transition is stored packed, as one row of numbers under the key ``"transition"`` (see
 :func:`transitions`): a mini-batch of all ``R·N`` memories is then one gather from the
 storage instead of one per field, which is most of the cost of sampling on a CPU.
-:func:`sample_for_loss` unpacks it into the TensorDict that ``DQNLoss`` reads.
+:func:`sample_rows` draws a packed mini-batch and :func:`unpack_transitions` turns it into
+the TensorDict that ``DQNLoss`` reads (inside the compiled update, with ``train.compile``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.writers import RoundRobinWriter
 
 TRANSITION = "transition"
 """The storage's one entry: packed transitions ``[rows, R·N, 2F + 4]``."""
@@ -78,13 +80,38 @@ class NetworkMajorStorage(LazyTensorStorage):
         return super().get(index)
 
 
+class StepWriter(RoundRobinWriter):
+    """TorchRL's FIFO ``RoundRobinWriter`` for a storage ``[rows, K]`` written one step
+    (one row of all ``K`` memories) at a time.
+
+    The same writes, cursor and checkpointed state as the base class; ``extend`` returns the
+    rows written rather than every ``(row, column)`` pair, which the base class builds for a
+    multi-dimensional storage on each write (a mesh of ``K`` indices) and which nothing here
+    reads: the :class:`PerNetworkSampler` keeps no per-index state.
+    """
+
+    def extend(self, data) -> torch.Tensor:
+        rows = data.shape[0]  # after the buffer's transpose: [rows, K]
+        size = self._storage._max_size_along_dim0(batched_data=data)
+        index = torch.arange(self._cursor, self._cursor + rows, device=data.device) % size
+        self._cursor = (self._cursor + rows) % size
+        self._write_count += rows
+        self._storage.set(index, data)
+        return index
+
+
 def make_replay_buffer(
     n_memories: int, buffer_size: int, batch_size: int, generator: torch.Generator, device
 ) -> ReplayBuffer:
     """A buffer of ``n_memories`` FIFO memories of ``buffer_size`` transitions each."""
     storage = NetworkMajorStorage(buffer_size * n_memories, ndim=2, device=device)
     sampler = PerNetworkSampler(n_memories, batch_size, generator)
-    return ReplayBuffer(storage=storage, sampler=sampler, batch_size=n_memories * batch_size)
+    return ReplayBuffer(
+        storage=storage,
+        sampler=sampler,
+        writer=StepWriter(),
+        batch_size=n_memories * batch_size,
+    )
 
 
 def filled_rows(buffer: ReplayBuffer) -> int:
@@ -162,11 +189,17 @@ def unpack_transitions(rows: torch.Tensor) -> TensorDict:
     )
 
 
-def sample_for_loss(buffer: ReplayBuffer, runs: int, agents: int) -> TensorDictBase:
-    """A mini-batch for every network, shaped ``[B, R, N]`` as the loss expects.
+def sample_rows(buffer: ReplayBuffer, runs: int, agents: int) -> torch.Tensor:
+    """A packed mini-batch for every network, ``[B, R, N, 2F + 4]`` (see :func:`transitions`).
 
-    The sample's rows come grouped by memory (network-major), so the ``[B, R, N]`` fields are
-    views of ``[R, N, B]`` data: the networks read them without a copy.
+    The sample's rows come grouped by memory (network-major), so the ``[B, R, N]`` view is of
+    ``[R, N, B]`` data: the networks read it without a copy.
     """
     rows = buffer.sample().get(TRANSITION)  # [R·N·B, 2F + 4]
-    return unpack_transitions(rows.reshape(runs, agents, -1, rows.shape[-1]).permute(2, 0, 1, 3))
+    return rows.reshape(runs, agents, -1, rows.shape[-1]).permute(2, 0, 1, 3)
+
+
+def sample_for_loss(buffer: ReplayBuffer, runs: int, agents: int) -> TensorDictBase:
+    """A mini-batch for every network, shaped ``[B, R, N]``, as the TensorDict the loss reads
+    (:func:`sample_rows`, unpacked)."""
+    return unpack_transitions(sample_rows(buffer, runs, agents))
