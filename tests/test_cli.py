@@ -152,3 +152,17 @@ def test_side_by_side_timing_takes_turns_and_warms_up_each_loop():
     timed = calls[8:]
     firsts = [timed[i] for i in range(len(timed)) if i == 0 or timed[i] != timed[i - 1]]
     assert firsts == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]  # the order rotates
+
+
+def test_compiled_floor_compiles_forward_and_backward_into_one_graph():
+    from torch._dynamo.utils import counters
+
+    from sosrl.bench.training import floor_loop
+
+    loop = floor_loop(3, 2, compile=True)
+    assert loop.name == "floor_compiled"
+    counters.clear()
+    for _ in range(3):
+        loop.step()
+    assert counters["stats"]["unique_graphs"] == 1  # compiled once, reused
+    assert not counters["graph_break"], dict(counters["graph_break"])

@@ -11,6 +11,8 @@ step of each of the run's N agents.
 * ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of loss and backward).
 * ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
   forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
+* ``floor_compiled``: the same with its forward and backward pass compiled, as the compiled
+  trainer's are: the arithmetic a compiled trainer cannot go below.
 
 At each R the floor and the trainer are timed in turns (:func:`bench_side_by_side`), so that the
 ratio of their times is not moved by the drift of a shared machine's speed.
@@ -32,7 +34,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.components import MULTI_AGENT_KEYS, make_optimizer
+from sosrl.trainers.components import MULTI_AGENT_KEYS, backward_in_graph, make_optimizer
 
 
 @dataclass
@@ -191,8 +193,15 @@ def sosrl_loop(runs: int, agents: int = 5, device: str = "cpu", compile: bool = 
     return Loop(name, runs, step, warmup=100, close=learner.collector.shutdown)
 
 
-def floor_loop(runs: int, agents: int = 5, device: str = "cpu", batch: int = 32) -> Loop:
-    """The bare update arithmetic for R × N networks on ready-made mini-batches."""
+def floor_loop(
+    runs: int, agents: int = 5, device: str = "cpu", batch: int = 32, compile: bool = False
+) -> Loop:
+    """The bare update arithmetic for R × N networks on ready-made mini-batches.
+
+    With ``compile``, its forward and backward pass go through ``torch.compile`` as the
+    trainer's do with ``train.compile`` (one graph, Adam eager): the floor of a compiled
+    trainer, which the compiler lowers too (compilation happens in the warm-up).
+    """
     gen = torch.Generator().manual_seed(0)
     net = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
     target = BatchedDuelingQNet(runs, agents, 9, (16,), 6, device=device)
@@ -210,16 +219,27 @@ def floor_loop(runs: int, agents: int = 5, device: str = "cpu", batch: int = 32)
     reward = torch.randn(shape, generator=gen).to(device)
     terminated = (torch.rand(shape, generator=gen) < 0.01).to(device)
 
-    def step() -> None:
+    def gradients() -> None:
         with torch.no_grad():
             y = reward + 0.99 * (~terminated) * target(nxt).amax(-1)
         q = net(obs).gather(-1, action[..., None])[..., 0]
-        loss = ((q - y) ** 2).mean(0).sum()
+        ((q - y) ** 2).mean(0).sum().backward()
+
+    if compile:
+        compiled, tracing_backward = torch.compile(gradients), backward_in_graph()
+
+        def forward_backward() -> None:
+            with tracing_backward:
+                compiled()
+    else:
+        forward_backward = gradients
+
+    def step() -> None:
         optim.zero_grad(set_to_none=True)
-        loss.backward()
+        forward_backward()
         optim.step()
 
-    return Loop("floor", runs, step, warmup=10)
+    return Loop("floor_compiled" if compile else "floor", runs, step, warmup=10)
 
 
 def _alone(loop: Loop, agents: int, device: str, min_time: float) -> TrainBenchResult:
@@ -252,13 +272,14 @@ def bench_floor(
 def bench_side_by_side(
     runs: int, agents: int = 5, device: str = "cpu", min_time: float = 2.0, compile: bool = False
 ) -> dict[str, TrainBenchResult]:
-    """The floor and sosrl's trainer (and, with ``compile``, the compiled trainer) at R runs,
-    timed in turns (:func:`time_side_by_side`) so that their ratio is measured at one machine
-    speed. ``min_time`` seconds per loop. Keyed by row name."""
+    """The floor and sosrl's trainer (and, with ``compile``, the compiled floor and trainer) at
+    R runs, timed in turns (:func:`time_side_by_side`) so that their ratios are measured at one
+    machine speed. ``min_time`` seconds per loop. Keyed by row name."""
     if compile:  # compiled afresh, as a training process would, not beside the graphs of
         torch._dynamo.reset()  # other sizes (whose guards would be checked first)
     loops = [floor_loop(runs, agents, device), sosrl_loop(runs, agents, device)]
     if compile:
+        loops.append(floor_loop(runs, agents, device, compile=True))
         loops.append(sosrl_loop(runs, agents, device, compile=True))
     try:
         seconds = time_side_by_side(loops, min_time, device)

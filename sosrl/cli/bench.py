@@ -5,7 +5,9 @@ Two parts: the environments alone (env-steps/s against the bare arithmetic) and 
 update arithmetic, the floor). The JSON's top level carries ``speedup_vs_stock`` (sosrl at the
 largest R over the stock loop) and ``fraction_of_floor`` (floor time over sosrl time, same R);
 with ``--compile``, also ``speedup_vs_stock_compiled`` and ``fraction_of_floor_compiled`` for the
-trainer with ``train.compile`` (against the same, eager floor).
+trainer with ``train.compile`` (against the same, eager floor), and
+``fraction_of_compiled_floor_compiled`` (against the floor with its forward and backward pass
+compiled, as the trainer's are).
 """
 
 from __future__ import annotations
@@ -137,9 +139,11 @@ def _train_part(
         f"{stock.ms_per_step:>10.2f}{1.0:>10.1f}{'':>13}"
     )
     ratios: dict[str, dict[int, tuple[float, float]]] = {"sosrl": {}, "sosrl_compiled": {}}
+    of_compiled_floor: dict[int, float] = {}
     for r in runs:
         timed = bench_side_by_side(r, n, device=dev, min_time=min_time, compile=args.compile)
-        floor = timed.pop("floor")
+        floors = [timed.pop(name) for name in ("floor", "floor_compiled") if name in timed]
+        floor = floors[0]
         for ours in timed.values():
             speedup = ours.run_steps_per_s / stock.run_steps_per_s
             fraction = floor.ms_per_step / ours.ms_per_step
@@ -150,8 +154,14 @@ def _train_part(
                 f"{label:<20}{r:>6}{ours.run_steps_per_s:>14,.0f}{ours.ms_per_step:>10.2f}"
                 f"{speedup:>10.1f}{fraction:>13.2f}"
             )
-        rows.append(floor.to_json())
-        print(f"{'floor':<20}{r:>6}{floor.run_steps_per_s:>14,.0f}{floor.ms_per_step:>10.2f}")
+        if len(floors) == 2:  # the compiled trainer against the compiled arithmetic too
+            of_compiled_floor[r] = floors[1].ms_per_step / timed["sosrl_compiled"].ms_per_step
+        for f in floors:
+            rows.append(f.to_json())
+            label = "floor (compiled)" if f.name == "floor_compiled" else "floor"
+            print(f"{label:<20}{r:>6}{f.run_steps_per_s:>14,.0f}{f.ms_per_step:>10.2f}")
+        if r in of_compiled_floor:
+            print(f"{'':<20}{'':>6}  compiled floor / compiled sosrl: {of_compiled_floor[r]:.2f}")
     eager = ratios["sosrl"]
     at = 100 if 100 in eager else max(eager)  # the issue's marks are stated at R = 100
     summary = {
@@ -159,8 +169,9 @@ def _train_part(
         "fraction_of_floor": eager[at][1],
         "summary_runs": at,
     }
-    if args.compile:  # the floor stays eager: the bare arithmetic, not a compiled graph
+    if args.compile:  # against the eager floor, as the marks are stated, and the compiled one
         compiled = ratios["sosrl_compiled"]
         summary["speedup_vs_stock_compiled"] = compiled[at][0]
         summary["fraction_of_floor_compiled"] = compiled[at][1]
+        summary["fraction_of_compiled_floor_compiled"] = of_compiled_floor[at]
     return rows, summary

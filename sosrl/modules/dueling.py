@@ -23,11 +23,19 @@ _FOLDS: dict[tuple[int, torch.device, torch.dtype], torch.Tensor] = {}
 
 
 def _fold_matrix(n_actions: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    """``[1 + A, A]``: maps a (V, A_1..A_A) output row to ``V + A_i − mean(A)``."""
+    """``[1 + A, A]``: maps a (V, A_1..A_A) output row to ``V + A_i − mean(A)``.
+
+    Cached per (A, device, dtype) in eager mode. Under ``torch.compile`` it is built in the
+    graph (a constant to the compiler) and the cache is left alone: filling it from a traced
+    call would fail that graph's guards on the next call and compile it a second time."""
     key = (n_actions, device, dtype)
-    if key not in _FOLDS:
-        centre = torch.eye(n_actions, dtype=dtype) - 1.0 / n_actions
-        _FOLDS[key] = torch.cat((torch.ones(1, n_actions, dtype=dtype), centre)).to(device)
+    if torch.compiler.is_compiling() or key not in _FOLDS:
+        centre = torch.eye(n_actions, dtype=dtype, device=device) - 1.0 / n_actions
+        ones = torch.ones(1, n_actions, dtype=dtype, device=device)
+        fold = torch.cat((ones, centre))
+        if torch.compiler.is_compiling():
+            return fold
+        _FOLDS[key] = fold
     return _FOLDS[key]
 
 

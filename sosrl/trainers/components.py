@@ -124,10 +124,7 @@ def make_update(
         return _loss_and_gradients(loss, unpack_transitions(rows), batch_size)
 
     if compile:
-        import torch._dynamo
-
-        compiled = torch.compile(loss_and_gradients)
-        tracing_backward = torch._dynamo.config.patch(trace_autograd_ops=True)
+        compiled, tracing_backward = torch.compile(loss_and_gradients), backward_in_graph()
 
         def forward_backward(rows: torch.Tensor) -> torch.Tensor:
             with tracing_backward:  # holds for any recompilation too
@@ -142,6 +139,14 @@ def make_update(
         return losses
 
     return update
+
+
+def backward_in_graph():
+    """A context in which Dynamo traces ``backward()`` into the graph it compiles, rather
+    than breaking the graph there (``trace_autograd_ops``, off by default in torch 2.13)."""
+    import torch._dynamo
+
+    return torch._dynamo.config.patch(trace_autograd_ops=True)
 
 
 def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
