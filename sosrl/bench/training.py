@@ -8,14 +8,14 @@ step of each of the run's N agents.
   parameter sharing in a ``QValueActor``, ``EGreedyModule``, ``DQNLoss``, a ``Collector`` with one
   frame per batch, a ``TensorDictReplayBuffer``, one update per env step.
 * ``sosrl``: :func:`sosrl.trainers.iql.iteration` over the trainer's own collector, R runs.
-* ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of loss and backward).
+* ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of the update).
 * ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
   forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
 * ``floor_compiled``: the same with its forward and backward pass compiled, as the compiled
   trainer's are: the arithmetic a compiled trainer cannot go below.
 
-At each R the floor and the trainer are timed in turns (:func:`bench_side_by_side`), so that the
-ratio of their times is not moved by the drift of a shared machine's speed.
+At each R the floors and the trainers are timed in turns (:func:`bench_side_by_side`), so that
+the ratios of their times are not moved by the drift of a shared machine's speed.
 """
 
 from __future__ import annotations

@@ -28,15 +28,17 @@ def _fold_matrix(n_actions: int, device: torch.device, dtype: torch.dtype) -> to
     Cached per (A, device, dtype) in eager mode. Under ``torch.compile`` it is built in the
     graph (a constant to the compiler) and the cache is left alone: filling it from a traced
     call would fail that graph's guards on the next call and compile it a second time."""
+    if torch.compiler.is_compiling():
+        return _new_fold(n_actions, device, dtype)
     key = (n_actions, device, dtype)
-    if torch.compiler.is_compiling() or key not in _FOLDS:
-        centre = torch.eye(n_actions, dtype=dtype, device=device) - 1.0 / n_actions
-        ones = torch.ones(1, n_actions, dtype=dtype, device=device)
-        fold = torch.cat((ones, centre))
-        if torch.compiler.is_compiling():
-            return fold
-        _FOLDS[key] = fold
+    if key not in _FOLDS:
+        _FOLDS[key] = _new_fold(n_actions, device, dtype)
     return _FOLDS[key]
+
+
+def _new_fold(n_actions: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    centre = torch.eye(n_actions, dtype=dtype, device=device) - 1.0 / n_actions
+    return torch.cat((torch.ones(1, n_actions, dtype=dtype, device=device), centre))
 
 
 def _affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
