@@ -258,6 +258,30 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     assert main(["train", "n_agents=3", "--resume", str(killed)]) == 2
 
 
+def test_a_resumed_runs_tensorboard_drops_what_was_logged_after_its_checkpoint(tmp_path):
+    import time
+
+    from tensorboard.backend.event_processing.plugin_event_multiplexer import EventMultiplexer
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sosrl.trainers.checkpoint import tensorboard_start
+
+    checkpoint = tmp_path / "checkpoint.pt"
+    torch.save({"env_steps": 25}, checkpoint)
+    # The killed run logged steps 10-30 past its checkpoint at 25; the resumed one logs 30-40.
+    for steps, resume in (((10, 20, 30), False), ((30, 40), True)):
+        if resume:
+            time.sleep(1.1)  # event files are ordered by the second in their names
+        purge = tensorboard_start(checkpoint, resume)
+        with SummaryWriter(str(tmp_path / "tb"), purge_step=purge) as writer:
+            for step in steps:
+                writer.add_scalar("train/epsilon", float(step), step)
+    events = EventMultiplexer()  # the reader TensorBoard's UI uses
+    events.AddRunsFromDirectory(str(tmp_path / "tb"))
+    events.Reload()
+    assert [e.step for e in events.Tensors(".", "train/epsilon")] == [10, 20, 30, 40]
+
+
 def test_episode_log_records_budgeted_episodes_and_windows():
     from tensordict import TensorDict as TD
 

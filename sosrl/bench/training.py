@@ -34,7 +34,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.components import MULTI_AGENT_KEYS, backward_in_graph, make_optimizer
+from sosrl.trainers.components import MULTI_AGENT_KEYS, compile_with_backward, make_optimizer
 
 
 @dataclass
@@ -225,14 +225,7 @@ def floor_loop(
         q = net(obs).gather(-1, action[..., None])[..., 0]
         ((q - y) ** 2).mean(0).sum().backward()
 
-    if compile:
-        compiled, tracing_backward = torch.compile(gradients), backward_in_graph()
-
-        def forward_backward() -> None:
-            with tracing_backward:
-                compiled()
-    else:
-        forward_backward = gradients
+    forward_backward = compile_with_backward(gradients) if compile else gradients
 
     def step() -> None:
         optim.zero_grad(set_to_none=True)

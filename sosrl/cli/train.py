@@ -11,7 +11,7 @@ import torch
 from sosrl.cli.common import add_config_arguments, config_from_args
 from sosrl.config import ConfigError
 from sosrl.experiment import ExperimentConfig, load_config
-from sosrl.trainers.checkpoint import checkpoint_step
+from sosrl.trainers.checkpoint import tensorboard_start
 from sosrl.trainers.iql import CHECKPOINT, train
 from sosrl.trainers.outputs import create_run_dir
 
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{verb} {cfg.train.runs} runs of {cfg.task} with N = {cfg.n_agents} -> {run_dir}")
     # A resumed run's TensorBoard drops what was logged after its checkpoint: those steps are
     # trained and logged again.
-    purge = checkpoint_step(run_dir / CHECKPOINT) + 1 if args.resume else None
+    purge = tensorboard_start(run_dir / CHECKPOINT, resume=bool(args.resume))
     with SummaryWriter(str(run_dir / "tb"), purge_step=purge) as writer:
         result = train(
             cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress, logger=writer

@@ -93,7 +93,7 @@ def run_study(
     """Train and evaluate every cell not yet done; returns the study directory."""
     from torch.utils.tensorboard import SummaryWriter
 
-    from sosrl.trainers.checkpoint import checkpoint_step
+    from sosrl.trainers.checkpoint import tensorboard_start
     from sosrl.trainers.iql import CHECKPOINT, train
     from sosrl.trainers.outputs import write_config
 
@@ -117,7 +117,7 @@ def run_study(
             write_config(cell.config, run_dir)
         if not (run_dir / "summary.json").is_file():
             resume = state == "resumable"
-            purge = checkpoint_step(run_dir / CHECKPOINT) + 1 if resume else None
+            purge = tensorboard_start(run_dir / CHECKPOINT, resume)
             with SummaryWriter(str(run_dir / "tb"), purge_step=purge) as writer:
                 train(
                     cell.config,

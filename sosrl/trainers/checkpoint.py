@@ -65,6 +65,18 @@ def checkpoint_step(path: str | Path) -> int:
         return 0
 
 
+def tensorboard_start(path: str | Path, resume: bool) -> int:
+    """The ``purge_step`` of a run's TensorBoard writer: 0 for a new run; for a resumed one the
+    step after its checkpoint ``path``, so that what was logged after the checkpoint (trained
+    and logged again) is dropped.
+
+    A new run passes 0 rather than None so that its writer, too, marks where it starts
+    (``SessionLog.START``): TensorBoard's plugin reader, which its UI uses, takes the first start
+    of a run as its beginning and only a later one as a restart to purge after.
+    """
+    return checkpoint_step(path) + 1 if resume else 0
+
+
 def load_checkpoint(learner: Learner, path: str | Path) -> None:
     """Restore a checkpoint into a learner freshly built from the same config."""
     path = Path(path)

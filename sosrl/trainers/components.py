@@ -7,6 +7,7 @@ the stacked weights, the per-network gradient step, and the per-run seeds.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -19,6 +20,8 @@ from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
 from sosrl.trainers.config import TrainConfig
 from sosrl.trainers.replay import unpack_transitions
+
+T = TypeVar("T")
 
 
 def run_seeds(seed: int, runs: int) -> list[int]:
@@ -123,14 +126,7 @@ def make_update(
     def loss_and_gradients(rows: torch.Tensor) -> torch.Tensor:
         return _loss_and_gradients(loss, unpack_transitions(rows), batch_size)
 
-    if compile:
-        compiled, tracing_backward = torch.compile(loss_and_gradients), backward_in_graph()
-
-        def forward_backward(rows: torch.Tensor) -> torch.Tensor:
-            with tracing_backward:  # holds for any recompilation too
-                return compiled(rows)
-    else:
-        forward_backward = loss_and_gradients
+    forward_backward = compile_with_backward(loss_and_gradients) if compile else loss_and_gradients
 
     def update(rows: torch.Tensor) -> torch.Tensor:
         optim.zero_grad(set_to_none=True)
@@ -141,12 +137,23 @@ def make_update(
     return update
 
 
-def backward_in_graph():
-    """A context in which Dynamo traces ``backward()`` into the graph it compiles, rather
-    than breaking the graph there (``trace_autograd_ops``, off by default in torch 2.13)."""
+def compile_with_backward(fn: Callable[..., T]) -> Callable[..., T]:
+    """``torch.compile(fn)``, with any ``backward()`` in ``fn`` traced into the same graph.
+
+    Dynamo's ``trace_autograd_ops`` (off by default in torch 2.13) is set around every call,
+    so that it holds for any recompilation too; without it Dynamo breaks the graph at
+    ``backward()``.
+    """
     import torch._dynamo
 
-    return torch._dynamo.config.patch(trace_autograd_ops=True)
+    compiled = torch.compile(fn)
+    tracing_backward = torch._dynamo.config.patch(trace_autograd_ops=True)
+
+    def call(*args, **kwargs) -> T:
+        with tracing_backward:
+            return compiled(*args, **kwargs)
+
+    return call
 
 
 def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
