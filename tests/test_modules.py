@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from sosrl.envs import BoxPushingEnv
 from sosrl.modules import (
     BatchedDuelingQNet,
+    CompiledActing,
     TensorOutModule,
     exploration,
     exploring_policy,
@@ -204,3 +205,26 @@ def test_tensor_out_module_writes_what_tensordict_module_writes():
         lambda x: TensorDict(y=x, batch_size=x.shape[:1]), in_keys=["x"], out_keys=["out"]
     )(TensorDict(x=torch.ones(2, 1), batch_size=[2]))
     assert torch.equal(nested["out", "y"], torch.ones(2, 1))
+
+
+@pytest.mark.parametrize("hidden", [(16,), (64, 128)])
+def test_compiled_acting_follows_the_networks_own_parameters(hidden):
+    from torch._dynamo.utils import counters
+
+    counters.clear()
+    net = BatchedDuelingQNet(3, 2, 9, hidden, 6)
+    acting = CompiledActing(net)
+    assert [*acting.parameters()] == [*net.parameters()]  # shared, not copied
+    x = torch.randn(3, 2, 9)
+    with torch.no_grad():
+        assert torch.allclose(acting(x), net(x), atol=1e-6)
+        net.weights[0].mul_(-2.0)  # an optimizer's in-place step: acting sees it
+        q = acting(x)
+    assert torch.allclose(q, net(x), atol=1e-6)
+    assert not q.requires_grad
+    assert not counters["graph_break"], dict(counters["graph_break"])
+    assert counters["stats"]["unique_graphs"] == 1  # the weight change did not recompile
+    # Mini-batches and calls that build a graph go to the module itself.
+    batch = torch.randn(4, 3, 2, 9)
+    assert torch.equal(acting(batch), net(batch))
+    assert acting(x).requires_grad

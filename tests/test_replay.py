@@ -6,8 +6,12 @@ from tensordict import TensorDict
 
 from sosrl.trainers.replay import (
     filled_rows,
+    gather_rows,
     make_replay_buffer,
     sample_for_loss,
+    sample_indices,
+    sample_rows,
+    stored_transitions,
     transitions,
     unpack_transitions,
 )
@@ -90,3 +94,23 @@ def test_each_network_samples_only_its_own_memory():
     assert not all(
         torch.equal(steps[:, 0, 0], steps[:, r, n]) for r in range(runs) for n in range(agents)
     )
+
+
+def test_the_trainers_read_of_a_draw_is_the_buffers_sample():
+    runs, agents, batch_size = 3, 2, 8
+
+    def filled_buffer():
+        buffer = make_replay_buffer(
+            runs * agents, 5, batch_size, torch.Generator().manual_seed(0), "cpu"
+        )
+        for t in range(7):
+            buffer.extend(transitions(collector_step(runs, agents, step=t)))
+        return buffer
+
+    by_buffer, by_trainer = filled_buffer(), filled_buffer()
+    for _ in range(3):  # the same generator draws the same indices, turn after turn
+        expected = sample_rows(by_buffer, runs, agents)
+        drawn = sample_indices(by_trainer)
+        got = gather_rows(stored_transitions(by_trainer), *drawn, runs, agents)
+        assert got.shape == (batch_size, runs, agents, 2 * 9 + 4)
+        assert torch.equal(got, expected)

@@ -1,6 +1,6 @@
 """Per-(run, agent) dueling Q-networks as TensorDict modules, usable by any TorchRL code."""
 
-from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.policy import (
     TensorOutModule,
     exploration,
@@ -12,6 +12,7 @@ from sosrl.modules.policy import (
 
 __all__ = [
     "BatchedDuelingQNet",
+    "CompiledActing",
     "TensorOutModule",
     "exploration",
     "exploring_policy",

@@ -58,6 +58,13 @@ def _relu(x: torch.Tensor) -> torch.Tensor:
     return torch.relu(x) if torch.compiler.is_compiling() else x.relu_()
 
 
+def _fold_head(weight: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The dueling layer ``[R·N, H, 1 + A]`` (V, then A) folded into one Q layer: bias
+    ``[R·N, 1, A]`` and weights ``[R·N, H, A]`` (see ``BatchedDuelingQNet._dueling_head``)."""
+    fold = _fold_matrix(weight.shape[-1] - 1, weight.device, weight.dtype)
+    return bias @ fold, weight @ fold
+
+
 class BatchedDuelingQNet(nn.Module):
     """``R × N`` independent dueling Q-networks: ``[..., R, N, F]`` → ``[..., R, N, A]``.
 
@@ -187,9 +194,7 @@ class BatchedDuelingQNet(nn.Module):
         hidden units, so its weights are ``w_V + w_A − mean(w_A)`` (likewise the bias) and one
         product on the small weight tensors replaces three passes over the activations. The
         fold itself is one product with a constant ``[1 + A, A]`` matrix."""
-        w, b = self.weights[-1], self.biases[-1]
-        fold = _fold_matrix(self.n_actions, w.device, w.dtype)
-        return b @ fold, w @ fold  # [R·N, 1, A], [R·N, H, A]
+        return _fold_head(self.weights[-1], self.biases[-1])
 
     def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
         """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.
@@ -222,3 +227,40 @@ class BatchedDuelingQNet(nn.Module):
             f"runs={self.n_runs}, agents={self.n_agents}, in={self.in_features}, "
             f"hidden={self.hidden}, actions={self.n_actions}"
         )
+
+
+class CompiledActing(nn.Module):
+    """``net`` for acting, through ``torch.compile``: Q-values ``[R, N, A]`` of one observation
+    per network ``[R, N, F]``, from ``net``'s own parameters (shared, not copied).
+
+    A collector calls its policy once per env step on ``R × N`` single observations, where
+    eager batched products cost several times the arithmetic (one tiny product per network);
+    the compiler turns each layer into one loop over the networks. The networks are passed to
+    the compiled function as plain tensors, whose guards are cheaper to check than a module's.
+    Other shapes, and calls that build an autograd graph, go to ``net`` itself. The same
+    values as ``net`` up to float rounding.
+    """
+
+    def __init__(self, net: BatchedDuelingQNet):
+        super().__init__()
+        self.net = net
+        self._q_values = torch.compile(_acting_q_values)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        net = self.net
+        one_each = observation.shape == (net.n_runs, net.n_agents, net.in_features)
+        if not one_each or net._builds_graph(observation):
+            return net(observation)
+        return self._q_values(observation, tuple(net.weights), tuple(net.biases))
+
+
+def _acting_q_values(
+    observation: torch.Tensor, weights: tuple[torch.Tensor, ...], biases: tuple[torch.Tensor, ...]
+) -> torch.Tensor:
+    """``BatchedDuelingQNet``'s forward pass on ``[R, N, F]`` as a function of its parameters."""
+    runs, agents, features = observation.shape
+    x = observation.reshape(runs * agents, 1, features)
+    for weight, bias in zip(weights[:-1], biases[:-1], strict=True):
+        x = _relu(_affine(bias, x, weight))
+    bias, weight = _fold_head(weights[-1], biases[-1])
+    return _affine(bias, x, weight).reshape(runs, agents, -1)

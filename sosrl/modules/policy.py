@@ -17,7 +17,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 
-from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 
 OBSERVATION = ("agents", "observation")
 ACTION = ("agents", "action")
@@ -79,11 +79,12 @@ def q_net_for_env(
     )
 
 
-def q_actor(net: BatchedDuelingQNet, action_spec: Composite) -> QValueActor:
+def q_actor(net: BatchedDuelingQNet | CompiledActing, action_spec: Composite) -> QValueActor:
     """The greedy policy: Q-values into ``("agents", "action_value")``, argmax into
     ``("agents", "action")`` and its value into ``("agents", "chosen_action_value")``.
 
-    ``action_spec`` is the env's full action spec (``env.full_action_spec``).
+    ``action_spec`` is the env's full action spec (``env.full_action_spec``). ``net`` may be
+    a :class:`~sosrl.modules.dueling.CompiledActing` around the networks, for collection.
     """
     module = TensorOutModule(net, in_keys=[OBSERVATION], out_keys=[ACTION_VALUE])
     return QValueActor(

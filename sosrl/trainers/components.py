@@ -19,7 +19,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
 from sosrl.trainers.config import TrainConfig
-from sosrl.trainers.replay import unpack_transitions
+from sosrl.trainers.replay import gather_rows, unpack_transitions
 
 T = TypeVar("T")
 
@@ -104,33 +104,42 @@ def _loss_and_gradients(loss: DQNLoss, sample: TensorDictBase, batch_size: int) 
 
 
 def make_update(
-    loss: DQNLoss, optim: torch.optim.Optimizer, batch_size: int, compile: bool = False
-) -> Callable[[torch.Tensor], torch.Tensor]:
-    """:func:`update_step` as a function of a packed mini-batch alone.
+    loss: DQNLoss,
+    optim: torch.optim.Optimizer,
+    batch_size: int,
+    runs: int,
+    agents: int,
+    compile: bool = False,
+) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
+    """:func:`update_step` as a function of the replay storage and a draw of indices.
 
-    The returned ``update(rows)`` takes the replay buffer's packed transitions ``[B, R, N,
-    2F + 4]`` (:func:`~sosrl.trainers.replay.sample_rows`), unpacks them into the TensorDict
-    ``DQNLoss`` reads, and takes one gradient step of every network; it returns the per-network
-    losses ``[R·N]``.
+    The returned ``update(stored, rows, cols)`` reads every network's mini-batch ``[B, R, N]``
+    from the packed transitions ``stored`` ``[buffer_size, R·N, 2F + 4]`` at the indices
+    ``(rows, cols)`` that the buffer's sampler drew (:func:`~sosrl.trainers.replay.gather_rows`),
+    unpacks it into the TensorDict ``DQNLoss`` reads, and takes one gradient step of every
+    network; it returns the per-network losses ``[R·N]``.
 
-    With ``compile``, unpacking, the loss and its backward pass go through ``torch.compile``
-    (TorchInductor, which needs a C++ compiler on a CPU), as TorchRL's own reference scripts
-    offer, after a one-off compilation of some seconds at the first update. The backward pass is
-    traced into the same graph as the loss (Dynamo's ``trace_autograd_ops``; without it Dynamo
-    breaks the graph at ``backward()``), and the input is one tensor rather than a TensorDict,
-    whose guards cost more to check: together about a fifth faster per update on a CPU than the
-    loss compiled alone. Adam stays eager (its fused kernel is not traced). Results agree with
-    the eager update to float rounding.
+    With ``compile``, the read, unpacking, the loss and its backward pass go through
+    ``torch.compile`` (TorchInductor, which needs a C++ compiler on a CPU), as TorchRL's own
+    reference scripts offer, after a one-off compilation of some seconds at the first update.
+    The backward pass is traced into the same graph as the loss (Dynamo's
+    ``trace_autograd_ops``; without it Dynamo breaks the graph at ``backward()``), and the inputs
+    are plain tensors rather than a TensorDict, whose guards cost more to check. Adam stays
+    eager (its fused kernel is not traced). Results agree with the eager update to float
+    rounding.
     """
 
-    def loss_and_gradients(rows: torch.Tensor) -> torch.Tensor:
-        return _loss_and_gradients(loss, unpack_transitions(rows), batch_size)
+    def loss_and_gradients(
+        stored: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
+    ) -> torch.Tensor:
+        batch = unpack_transitions(gather_rows(stored, rows, cols, runs, agents))
+        return _loss_and_gradients(loss, batch, batch_size)
 
     forward_backward = compile_with_backward(loss_and_gradients) if compile else loss_and_gradients
 
-    def update(rows: torch.Tensor) -> torch.Tensor:
+    def update(stored: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
         optim.zero_grad(set_to_none=True)
-        losses = forward_backward(rows)
+        losses = forward_backward(stored, rows, cols)
         optim.step()
         return losses
 

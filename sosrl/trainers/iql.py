@@ -28,7 +28,14 @@ from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.learner import Learner, build_learner, snapshot
-from sosrl.trainers.replay import filled_rows, sample_rows, transitions, unpack_transitions
+from sosrl.trainers.replay import (
+    filled_rows,
+    gather_rows,
+    sample_indices,
+    stored_transitions,
+    transitions,
+    unpack_transitions,
+)
 
 if TYPE_CHECKING:
     from sosrl.experiment import ExperimentConfig
@@ -89,15 +96,16 @@ def train(
     for batch in learner.collector:
         if log.finished.all():  # also true at once when resuming a finished training
             break
-        step, sample, losses = iteration(learner, batch, tc.batch_size)
+        step, drawn, losses = iteration(learner, batch, tc.batch_size)
         due = hooks and tc.eval_every and int(log.count.min()) >= next_eval
         if due and not log.finished.all():  # at the end the final hook runs instead
             ctx = HookContext(cfg, net, step, int(log.count.min()), final=False)
             history.append({"env_steps": step, **run_hooks(hooks, ctx, logger)})
             next_eval += tc.eval_every
         if logger is not None and step % tc.log_every == 0:
-            if sample is not None:
-                last_loss, last_q = float(losses.mean()), _mean_q(net, sample)
+            if drawn is not None:
+                last_loss = float(losses.mean())
+                last_q = _mean_q(net, stored_transitions(learner.buffer), drawn)
             rate = (step - start_step) * runs / (time.perf_counter() - start)
             _log_scalars(logger, learner, step, last_loss, last_q, rate, tc.log_per_run)
         if run_dir is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
@@ -122,8 +130,8 @@ def train(
 def iteration(learner: Learner, batch, batch_size: int):
     """One env step of every run: store it, anneal ε, record episodes, update, copy targets.
 
-    Returns ``(env steps so far, the packed mini-batch ``[B, R, N, 2F + 4]`` or None,
-    per-network losses or None)``.
+    Returns ``(env steps so far, the mini-batch's storage indices ``(rows, cols)`` (see
+    :func:`~sosrl.trainers.replay.sample_indices`) or None, per-network losses or None)``.
     """
     learner.env_steps += 1
     learner.buffer.extend(transitions(batch))
@@ -131,12 +139,12 @@ def iteration(learner: Learner, batch, batch_size: int):
     just_done = learner.log.record(batch)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done)
-    sample = losses = None
+    drawn = losses = None
     if filled_rows(learner.buffer) >= batch_size:
-        sample = sample_rows(learner.buffer, learner.net.n_runs, learner.net.n_agents)
-        losses = learner.update(sample)
+        drawn = sample_indices(learner.buffer)
+        losses = learner.update(stored_transitions(learner.buffer), *drawn)
     learner.target.step()  # copies every target_update env steps
-    return learner.env_steps, sample, losses
+    return learner.env_steps, drawn, losses
 
 
 def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger) -> TrainResult:
@@ -156,9 +164,9 @@ def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger
 
 
 @torch.no_grad()
-def _mean_q(net: BatchedDuelingQNet, rows: torch.Tensor) -> float:
-    """Mean Q of the actions taken in a packed mini-batch, after the update."""
-    sample = unpack_transitions(rows)
+def _mean_q(net: BatchedDuelingQNet, stored: torch.Tensor, drawn) -> float:
+    """Mean Q of the actions taken in the mini-batch at indices ``drawn``, after the update."""
+    sample = unpack_transitions(gather_rows(stored, *drawn, net.n_runs, net.n_agents))
     q = net(sample.get(("agents", "observation")))
     return float(q.gather(-1, sample.get(("agents", "action"))[..., None]).mean())
 

@@ -21,7 +21,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from sosrl.envs.registry import make_env
-from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.policy import exploration, exploring_policy, q_actor, q_net_for_env
 from sosrl.trainers.components import (
     make_loss,
@@ -51,9 +51,10 @@ class Learner:
     loss: DQNLoss
     target: HardUpdate
     optim: torch.optim.Optimizer
-    update: Callable[[torch.Tensor], torch.Tensor]
-    """One gradient step of every network on a packed mini-batch ``[B, R, N, 2F + 4]``;
-    per-network losses (see :func:`~sosrl.trainers.components.make_update`)."""
+    update: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+    """``update(stored, rows, cols)``: one gradient step of every network on its mini-batch at
+    the drawn indices of the replay storage; per-network losses (see
+    :func:`~sosrl.trainers.components.make_update`)."""
     buffer: ReplayBuffer
     collector: Collector
     log: EpisodeLog
@@ -75,7 +76,10 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
     net = q_net_for_env(env, tc.hidden, seeds=run_seeds(cfg.seed, runs))
     actor = q_actor(net, env.full_action_spec)
     explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, tc.eps_steps)
-    policy = exploring_policy(actor, explore)
+    # With compile, the collector acts through the compiled networks (the same parameters);
+    # the loss evaluates the plain module, inside its own compiled graph.
+    acting = q_actor(CompiledActing(net), env.full_action_spec) if tc.compile else actor
+    policy = exploring_policy(acting, explore)
     loss = make_loss(actor, tc)
     buffer = make_replay_buffer(
         runs * agents,
@@ -113,7 +117,7 @@ def build_learner(cfg: ExperimentConfig) -> Learner:
         loss=loss,
         target=target,
         optim=optim,
-        update=make_update(loss, optim, tc.batch_size, compile=tc.compile),
+        update=make_update(loss, optim, tc.batch_size, runs, agents, compile=tc.compile),
         buffer=buffer,
         collector=collector,
         log=log,

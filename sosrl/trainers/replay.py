@@ -11,7 +11,9 @@ Each transition is stored packed, as one row of numbers under the key ``"transit
 :func:`transitions`): a mini-batch of all ``R·N`` memories is then one gather from the
 storage instead of one per field, which is most of the cost of sampling on a CPU.
 :func:`sample_rows` draws a packed mini-batch and :func:`unpack_transitions` turns it into
-the TensorDict that ``DQNLoss`` reads (inside the compiled update, with ``train.compile``).
+the TensorDict that ``DQNLoss`` reads. The trainer splits the draw in two: the buffer's sampler
+draws the indices (:func:`sample_indices`) and the update reads them from the storage
+(:func:`gather_rows`), inside its compiled graph with ``train.compile``.
 """
 
 from __future__ import annotations
@@ -71,13 +73,17 @@ class NetworkMajorStorage(LazyTensorStorage):
             and all(isinstance(i, torch.Tensor) for i in index)
             and self.initialized
         ):
-            rows, cols = index
             data = self._storage
-            flat = (rows * data.shape[1] + cols).to(data.device)
+            flat = _flat_index(*index, data.shape[1]).to(data.device)
             return data.apply(
                 lambda x: x.flatten(0, 1).index_select(0, flat), batch_size=[flat.numel()]
             )
         return super().get(index)
+
+
+def _flat_index(rows: torch.Tensor, cols: torch.Tensor, n_memories: int) -> torch.Tensor:
+    """Positions of ``(row, column)`` pairs in a storage ``[rows, K]`` flattened to one dim."""
+    return rows * n_memories + cols
 
 
 class StepWriter(RoundRobinWriter):
@@ -190,13 +196,43 @@ def unpack_transitions(rows: torch.Tensor) -> TensorDict:
 
 
 def sample_rows(buffer: ReplayBuffer, runs: int, agents: int) -> torch.Tensor:
-    """A packed mini-batch for every network, ``[B, R, N, 2F + 4]`` (see :func:`transitions`).
+    """A packed mini-batch for every network, ``[B, R, N, 2F + 4]`` (see :func:`transitions`),
+    through the buffer's ``sample()``.
 
     The sample's rows come grouped by memory (network-major), so the ``[B, R, N]`` view is of
     ``[R, N, B]`` data: the networks read it without a copy.
     """
-    rows = buffer.sample().get(TRANSITION)  # [R·N·B, 2F + 4]
+    return _per_network(buffer.sample().get(TRANSITION), runs, agents)
+
+
+def _per_network(rows: torch.Tensor, runs: int, agents: int) -> torch.Tensor:
+    """Network-major rows ``[R·N·B, W]`` as the view ``[B, R, N, W]``."""
     return rows.reshape(runs, agents, -1, rows.shape[-1]).permute(2, 0, 1, 3)
+
+
+def sample_indices(buffer: ReplayBuffer) -> tuple[torch.Tensor, torch.Tensor]:
+    """The buffer's sampler's next draw: storage indices ``(t, k)``, each ``[R·N·B]``, grouped
+    by memory. :func:`gather_rows` reads them; together they give what :func:`sample_rows`
+    gives for the same draw."""
+    (rows, cols), _ = buffer.sampler.sample(buffer.storage, buffer.batch_size)
+    return rows, cols
+
+
+def stored_transitions(buffer: ReplayBuffer) -> torch.Tensor:
+    """The storage's packed transitions ``[buffer_size, R·N, 2F + 4]`` (the tensor itself, not
+    a copy; rows past :func:`filled_rows` are not written yet)."""
+    return buffer.storage._storage.get(TRANSITION)
+
+
+def gather_rows(
+    stored: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor, runs: int, agents: int
+) -> torch.Tensor:
+    """The mini-batch ``[B, R, N, 2F + 4]`` at indices ``(rows, cols)`` (:func:`sample_indices`)
+    of ``stored`` (:func:`stored_transitions`): the buffer's read, as a pure function of tensors,
+    so that the compiled update can do it in its own graph (one fused loop instead of a gather
+    kernel and the buffer's Python around it)."""
+    flat = _flat_index(rows, cols, stored.shape[1])
+    return _per_network(stored.flatten(0, 1).index_select(0, flat), runs, agents)
 
 
 def sample_for_loss(buffer: ReplayBuffer, runs: int, agents: int) -> TensorDictBase:
