@@ -228,3 +228,15 @@ def test_compiled_acting_follows_the_networks_own_parameters(hidden):
     batch = torch.randn(4, 3, 2, 9)
     assert torch.equal(acting(batch), net(batch))
     assert acting(x).requires_grad
+
+
+def test_max_q_is_the_max_over_actions_in_any_layout():
+    from sosrl.modules.dueling import max_q
+
+    q = torch.randn(4, 6, 8)  # [networks, actions, batch]: features-major products
+    strided = q.transpose(1, 2)  # [networks, batch, actions], actions not contiguous
+    for x in (strided, strided.contiguous()):
+        assert torch.equal(max_q(x), x.amax(-1, keepdim=True))
+    with_nan = strided.clone()
+    with_nan[0, 0, 3] = float("nan")
+    assert max_q(with_nan.transpose(1, 2).contiguous().transpose(1, 2))[0, 0].isnan()

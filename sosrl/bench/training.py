@@ -33,7 +33,7 @@ from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
 from sosrl.envs.box_pushing import BoxPushingEnv
-from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.trainers.components import MULTI_AGENT_KEYS, compile_with_backward, make_optimizer
 
 
@@ -221,7 +221,7 @@ def floor_loop(
 
     def gradients() -> None:
         with torch.no_grad():
-            y = reward + 0.99 * (~terminated) * target(nxt).amax(-1)
+            y = reward + 0.99 * (~terminated) * max_q(target(nxt))[..., 0]
         q = net(obs).gather(-1, action[..., None])[..., 0]
         ((q - y) ** 2).mean(0).sum().backward()
 

@@ -58,11 +58,20 @@ def _relu(x: torch.Tensor) -> torch.Tensor:
     return torch.relu(x) if torch.compiler.is_compiling() else x.relu_()
 
 
-def _fold_head(weight: torch.Tensor, bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The dueling layer ``[R·N, H, 1 + A]`` (V, then A) folded into one Q layer: bias
-    ``[R·N, 1, A]`` and weights ``[R·N, H, A]`` (see ``BatchedDuelingQNet._dueling_head``)."""
-    fold = _fold_matrix(weight.shape[-1] - 1, weight.device, weight.dtype)
-    return bias @ fold, weight @ fold
+def max_q(action_value: torch.Tensor) -> torch.Tensor:
+    """``max_a Q(s, a)``: ``[..., A]`` → ``[..., 1]``, exactly ``amax(-1, keepdim=True)``.
+
+    Where the actions are not contiguous in memory (the Q-values of a mini-batch without
+    autograd, from the features-major products), taken as ``A − 1`` elementwise maxima of the
+    action slices: a reduction over the strided action axis ran about three times slower on a
+    CPU. Over contiguous actions the reduction is the faster of the two.
+    """
+    if action_value.stride(-1) == 1:
+        return action_value.amax(dim=-1, keepdim=True)
+    best = action_value[..., :1]
+    for a in range(1, action_value.shape[-1]):
+        best = torch.maximum(best, action_value[..., a : a + 1])
+    return best
 
 
 class BatchedDuelingQNet(nn.Module):
@@ -194,7 +203,9 @@ class BatchedDuelingQNet(nn.Module):
         hidden units, so its weights are ``w_V + w_A − mean(w_A)`` (likewise the bias) and one
         product on the small weight tensors replaces three passes over the activations. The
         fold itself is one product with a constant ``[1 + A, A]`` matrix."""
-        return _fold_head(self.weights[-1], self.biases[-1])
+        w, b = self.weights[-1], self.biases[-1]
+        fold = _fold_matrix(self.n_actions, w.device, w.dtype)
+        return b @ fold, w @ fold  # [R·N, 1, A], [R·N, H, A]
 
     def select(self, networks: torch.Tensor) -> BatchedDuelingQNet:
         """A new module whose network ``(w, m)`` is a copy of network ``networks[w, m]``.
@@ -262,5 +273,8 @@ def _acting_q_values(
     x = observation.reshape(runs * agents, 1, features)
     for weight, bias in zip(weights[:-1], biases[:-1], strict=True):
         x = _relu(_affine(bias, x, weight))
-    bias, weight = _fold_head(weights[-1], biases[-1])
-    return _affine(bias, x, weight).reshape(runs, agents, -1)
+    # One row per network: the dueling head on the outputs costs less than folding it into
+    # the weights (the fold is a product over every network's last layer).
+    out = _affine(biases[-1], x, weights[-1])
+    value, advantage = out[..., :1], out[..., 1:]
+    return (value + advantage - advantage.mean(-1, keepdim=True)).reshape(runs, agents, -1)

@@ -16,7 +16,7 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
-from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
 from sosrl.trainers.config import TrainConfig
 from sosrl.trainers.replay import gather_rows, unpack_transitions
@@ -40,10 +40,6 @@ MULTI_AGENT_KEYS = {
 """``DQNLoss`` keys of a multi-agent group ``"agents"`` (per-agent reward and done flags)."""
 
 
-def _max_value(action_value: torch.Tensor) -> torch.Tensor:
-    return action_value.amax(dim=-1, keepdim=True)
-
-
 def loss_value_network(actor: QValueActor, double_dqn: bool) -> TensorDictModuleBase:
     """The value network ``DQNLoss`` evaluates: the actor's Q-module, then ``max_a Q`` as the
     chosen value.
@@ -55,7 +51,7 @@ def loss_value_network(actor: QValueActor, double_dqn: bool) -> TensorDictModule
     if double_dqn:
         return actor
     q_module = actor[0]  # the TensorDictModule around the Q-network
-    head = TensorOutModule(_max_value, in_keys=[ACTION_VALUE], out_keys=[CHOSEN_ACTION_VALUE])
+    head = TensorOutModule(max_q, in_keys=[ACTION_VALUE], out_keys=[CHOSEN_ACTION_VALUE])
     return TensorDictSequential(q_module, head)
 
 
