@@ -349,6 +349,26 @@ def test_compiled_update_follows_the_eager_one():
     assert not torch.allclose(start.weights[0], compiled.weights[0])  # it did train
 
 
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
+def test_the_trainer_trains_on_cuda(compiled):
+    from sosrl.trainers.iql import iteration
+    from sosrl.trainers.learner import build_learner
+
+    overrides = ["train.runs=3", "n_agents=2", "train.device=cuda", f"train.compile={compiled}"]
+    cfg = load_config("box_pushing", [*EASY, *overrides])
+    learner = build_learner(cfg)
+    start = [p.detach().clone() for p in learner.net.parameters()]
+    batches = iter(learner.collector)
+    for _ in range(40):
+        losses = iteration(learner, next(batches), cfg.train.batch_size)[2]
+    learner.collector.shutdown()
+    assert losses.device.type == "cuda" and losses.shape == (6,) and losses.isfinite().all()
+    for p, p0 in zip(learner.net.parameters(), start, strict=True):
+        assert p.device.type == "cuda" and not torch.equal(p, p0)  # every layer trained
+
+
 def test_checkpoints_keep_the_evaluation_history(tmp_path):
     from sosrl.trainers.checkpoint import checkpoint_step, load_checkpoint, save_checkpoint
     from sosrl.trainers.learner import build_learner

@@ -231,7 +231,7 @@ def gather_rows(
     of ``stored`` (:func:`stored_transitions`): the buffer's read, as a pure function of tensors,
     so that the compiled update can do it in its own graph (one fused loop instead of a gather
     kernel and the buffer's Python around it)."""
-    flat = _flat_index(rows, cols, stored.shape[1])
+    flat = _flat_index(rows, cols, stored.shape[1]).to(stored.device)  # drawn on the CPU
     return _per_network(stored.flatten(0, 1).index_select(0, flat), runs, agents)
 
 
