@@ -58,6 +58,18 @@ def _relu(x: torch.Tensor) -> torch.Tensor:
     return torch.relu(x) if torch.compiler.is_compiling() else x.relu_()
 
 
+def _hidden_layers(x: torch.Tensor, weights, biases) -> torch.Tensor:
+    """The ReLU layers of stacked networks, all but the last: ``[R·N, B, F]`` → ``[R·N, B, H]``.
+
+    ``weights`` and ``biases`` are indexed one by one: slicing a ``ParameterList`` builds a new
+    one, which wraps tensors swapped in by ``to_module`` (a loss's target weights) as fresh
+    Parameters that require grad, so the target network would be differentiated too.
+    """
+    for i in range(len(weights) - 1):
+        x = _relu(_affine(biases[i], x, weights[i]))
+    return x
+
+
 def max_q(action_value: torch.Tensor) -> torch.Tensor:
     """``max_a Q(s, a)``: ``[..., A]`` → ``[..., 1]``, exactly ``amax(-1, keepdim=True)``.
 
@@ -175,11 +187,7 @@ class BatchedDuelingQNet(nn.Module):
 
     def _rows_major(self, x: torch.Tensor) -> torch.Tensor:
         """``[R·N, B, F]`` → ``[R·N, B, A]``: activations with one row per sample."""
-        # Indexed one by one: slicing a ParameterList builds a new one, which wraps tensors
-        # swapped in by `to_module` (a loss's target weights) as fresh Parameters that require
-        # grad, so the target network would be differentiated too.
-        for i in range(len(self.weights) - 1):
-            x = _relu(_affine(self.biases[i], x, self.weights[i]))
+        x = _hidden_layers(x, self.weights, self.biases)
         bias, weight = self._dueling_head()
         return _affine(bias, x, weight)
 
@@ -270,9 +278,7 @@ def _acting_q_values(
 ) -> torch.Tensor:
     """``BatchedDuelingQNet``'s forward pass on ``[R, N, F]`` as a function of its parameters."""
     runs, agents, features = observation.shape
-    x = observation.reshape(runs * agents, 1, features)
-    for weight, bias in zip(weights[:-1], biases[:-1], strict=True):
-        x = _relu(_affine(bias, x, weight))
+    x = _hidden_layers(observation.reshape(runs * agents, 1, features), weights, biases)
     # One row per network: the dueling head on the outputs costs less than folding it into
     # the weights (the fold is a product over every network's last layer).
     out = _affine(biases[-1], x, weights[-1])
