@@ -44,6 +44,8 @@ def test_render_keeps_existing_files_on_bad_input(tmp_path):
 
 
 def test_bench_writes_json(tmp_path, capsys):
+    from sosrl.bench.breakdown import PHASES
+
     path = tmp_path / "bench.json"
     argv = [
         "bench",
@@ -56,6 +58,7 @@ def test_bench_writes_json(tmp_path, capsys):
         "2",
         "--json",
         str(path),
+        "--breakdown",
     ]
     assert main(argv) == 0
     data = json.loads(path.read_text())
@@ -74,8 +77,16 @@ def test_bench_writes_json(tmp_path, capsys):
     assert names == [("stock_torchrl", 1), ("sosrl", 1), ("floor", 1), ("sosrl", 2), ("floor", 2)]
     assert data["summary_runs"] == 2
     assert data["speedup_vs_stock"] > 0 and 0 < data["fraction_of_floor"]
+    (step,) = data["breakdown"]  # eager only, at the summary's R
+    assert (step["name"], step["runs"], step["agents"]) == ("sosrl", 2, 2)
+    assert set(step["phases_ms"]) == set(PHASES)
+    assert all(ms > 0 for ms in step["phases_ms"].values()), step["phases_ms"]
+    assert step["step_ms"] > 0 and step["floor_ms"] > 0
+    assert step["outside_update_ms"] == pytest.approx(
+        sum(ms for name, ms in step["phases_ms"].items() if name != "update")
+    )
     out = capsys.readouterr().out
-    assert "env-steps/s" in out and "run-steps/s" in out
+    assert "env-steps/s" in out and "run-steps/s" in out and "phase by phase" in out
 
 
 def test_bench_rejects_bad_arguments(tmp_path):
@@ -152,6 +163,24 @@ def test_side_by_side_timing_takes_turns_and_warms_up_each_loop():
     timed = calls[8:]
     firsts = [timed[i] for i in range(len(timed)) if i == 0 or timed[i] != timed[i - 1]]
     assert firsts == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]  # the order rotates
+
+
+def test_the_phase_clock_counts_each_span_to_the_phase_that_ends_it():
+    from sosrl.bench.breakdown import PhaseClock
+
+    ticks = iter([0.0, 1.0, 3.0, 10.0, 20.0, 24.0, 25.0])
+    clock = PhaseClock("cpu", now=lambda: next(ticks))  # built at 0
+    clock.start()  # 1: a step begins
+    clock("store")  # 3
+    clock("update")  # 10
+    clock.start()  # 20: another loop ran from 10 to 20, which no phase is charged for
+    clock("store")  # 24
+    clock("target")  # 25
+    assert clock.steps == 2
+    assert clock.totals["store"] == 2.0 + 4.0 and clock.totals["update"] == 7.0
+    assert clock.mean_ms()["target"] == 1e3 * 1.0 / 2
+    clock.reset()
+    assert clock.steps == 0 and not any(clock.totals.values())
 
 
 def test_compiled_floor_compiles_forward_and_backward_into_one_graph():

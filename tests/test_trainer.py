@@ -349,6 +349,26 @@ def test_compiled_update_follows_the_eager_one():
     assert not torch.allclose(start.weights[0], compiled.weights[0])  # it did train
 
 
+def test_an_iterations_clock_sees_its_phases_in_order_and_changes_nothing():
+    from sosrl.trainers.iql import iteration
+    from sosrl.trainers.learner import build_learner
+
+    cfg = load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=2", "train.batch_size=8"])
+    nets, marks = [], []
+    for clock in (None, marks.append):
+        learner = build_learner(cfg)
+        batches = iter(learner.collector)
+        for _ in range(12):
+            iteration(learner, next(batches), cfg.train.batch_size, clock)
+        learner.collector.shutdown()
+        nets.append([p.detach().clone() for p in learner.net.parameters()])
+    before = ["store", "bookkeeping", "target"]  # steps 1-7: no mini-batch of 8 yet
+    after = ["store", "bookkeeping", "draw", "update", "target"]
+    assert marks == before * 7 + after * 5
+    for p, q in zip(*nets, strict=True):
+        assert torch.equal(p, q)
+
+
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])

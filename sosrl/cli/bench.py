@@ -7,7 +7,9 @@ largest R over the stock loop) and ``fraction_of_floor`` (floor time over sosrl 
 with ``--compile``, also ``speedup_vs_stock_compiled`` and ``fraction_of_floor_compiled`` for the
 trainer with ``train.compile`` (against the same, eager floor), and
 ``fraction_of_compiled_floor_compiled`` (against the floor with its forward and backward pass
-compiled, as the trainer's are).
+compiled, as the trainer's are). ``--breakdown`` adds ``breakdown``: for the trainer (and, with
+``--compile``, the compiled one) at that R, the milliseconds of each phase of a step beside the
+floor's (:mod:`sosrl.bench.breakdown`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 import torch
 
 from sosrl.bench import ENV_BENCHES
+from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.training import bench_side_by_side, bench_stock
 from sosrl.cli.common import output_path
@@ -49,6 +52,12 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         help="run counts R for training (default 1,10,100; and 1000 on CUDA)",
     )
     p.add_argument("--agents", type=int, default=5, help="team size N (default 5)")
+    p.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also time each phase of one trainer step (collector, policy, env, replay buffer, "
+        "episode log, update, ...) beside the floor, at R = 100 (or the largest R given)",
+    )
     p.add_argument(
         "--compile",
         action="store_true",
@@ -82,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     min_time = 0.25 if args.quick else 2.0
     rows: list[dict] = []
-    summary: dict[str, float] = {}
+    summary: dict[str, object] = {}
     if args.only in (None, "env"):
         rows += _env_part(sizes, args, min_time)
     if args.only in (None, "train"):
@@ -125,7 +134,7 @@ def _env_part(sizes: list[int], args: argparse.Namespace, min_time: float) -> li
 
 def _train_part(
     runs: list[int], args: argparse.Namespace, min_time: float
-) -> tuple[list[dict], dict[str, float]]:
+) -> tuple[list[dict], dict[str, object]]:
     dev, n = args.device, args.agents
     stock = bench_stock(n, device=dev, min_time=min_time)
     rows = [stock.to_json()]
@@ -164,7 +173,7 @@ def _train_part(
             print(f"{'':<20}{'':>6}  compiled floor / compiled sosrl: {of_compiled_floor[r]:.2f}")
     eager = ratios["sosrl"]
     at = 100 if 100 in eager else max(eager)  # the issue's marks are stated at R = 100
-    summary = {
+    summary: dict[str, object] = {
         "speedup_vs_stock": eager[at][0],
         "fraction_of_floor": eager[at][1],
         "summary_runs": at,
@@ -174,4 +183,25 @@ def _train_part(
         summary["speedup_vs_stock_compiled"] = compiled[at][0]
         summary["fraction_of_floor_compiled"] = compiled[at][1]
         summary["fraction_of_compiled_floor_compiled"] = of_compiled_floor[at]
+    if args.breakdown:
+        modes = (False, True) if args.compile else (False,)
+        steps = [bench_breakdown(at, n, dev, min_time, compile=c) for c in modes]
+        _print_breakdown(steps)
+        summary["breakdown"] = [b.to_json() for b in steps]
     return rows, summary
+
+
+def _print_breakdown(steps: list[StepBreakdown]) -> None:
+    labels = ["sosrl (compiled)" if b.name == "sosrl_compiled" else "sosrl" for b in steps]
+    print(f"\none step at R = {steps[0].runs}, phase by phase, in ms")
+    print(f"{'':<34}" + "".join(f"{label:>18}" for label in labels))
+    lines = [(f"  {phase}", [b.phases_ms[phase] for b in steps]) for phase in PHASES]
+    lines += [
+        ("sum of the phases", [sum(b.phases_ms.values()) for b in steps]),
+        ("  of which outside the update", [b.outside_update_ms for b in steps]),
+        ("step, timed in turns with the floor", [b.step_ms for b in steps]),
+        ("floor (compiled alike)", [b.floor_ms for b in steps]),
+        ("step within 2x of the floor", [2 * b.floor_ms for b in steps]),
+    ]
+    for text, values in lines:
+        print(f"{text:<34}" + "".join(f"{v:>18.2f}" for v in values))

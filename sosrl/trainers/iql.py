@@ -14,7 +14,7 @@ weights elementwise, and ``HardUpdate`` copies every network into its target eve
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -127,24 +127,37 @@ def train(
     return finish(cfg, learner, run_dir, logger)
 
 
-def iteration(learner: Learner, batch, batch_size: int):
+def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], None] | None = None):
     """One env step of every run: store it, anneal ε, record episodes, update, copy targets.
 
     Returns ``(env steps so far, the mini-batch's storage indices ``(rows, cols)`` (see
     :func:`~sosrl.trainers.replay.sample_indices`) or None, per-network losses or None)``.
+    ``clock``, when given, is called with each phase's name as the phase ends (``"store"``,
+    ``"bookkeeping"``, ``"draw"``, ``"update"``, ``"target"``; no draw or update before a
+    mini-batch is there): how ``sosrl bench --breakdown`` times a step's phases.
     """
+    mark = clock or _no_clock
     learner.env_steps += 1
     learner.buffer.extend(transitions(batch))
+    mark("store")
     learner.explore.step(1)
     just_done = learner.log.record(batch)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done)
+    mark("bookkeeping")
     drawn = losses = None
     if filled_rows(learner.buffer) >= batch_size:
         drawn = sample_indices(learner.buffer)
+        mark("draw")
         losses = learner.update(stored_transitions(learner.buffer), *drawn)
+        mark("update")
     learner.target.step()  # copies every target_update env steps
+    mark("target")
     return learner.env_steps, drawn, losses
+
+
+def _no_clock(phase: str) -> None:
+    pass
 
 
 def finish(cfg: ExperimentConfig, learner: Learner, run_dir: Path | None, logger) -> TrainResult:
