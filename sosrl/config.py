@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -26,6 +27,23 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 import yaml
 
 T = TypeVar("T")
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader (YAML 1.1) with YAML 1.2's floats: ``1e-3`` and ``5E4`` are numbers
+    there, where YAML 1.1 reads them as strings (it wants a dot: ``1.0e-3``)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+
+
+def read_yaml(text: str) -> Any:
+    """``text`` parsed as YAML by the safe loader, exponents without a dot read as floats."""
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader: builds plain data only
 
 
 class ConfigError(ValueError):
@@ -171,7 +189,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if any(not p for p in path):
         raise ConfigError(key, text, "empty part in dotted key")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = read_yaml(raw) if raw.strip() else ""
     except yaml.YAMLError as err:
         raise ConfigError(key, raw, f"value is not valid YAML: {err}") from None
     return path, value
@@ -211,7 +229,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
             str(path), str(path), f"cannot read config file: {err.strerror}"
         ) from None
     try:
-        data = yaml.safe_load(text)
+        data = read_yaml(text)
     except yaml.YAMLError as err:
         raise ConfigError(str(path), str(path), f"not valid YAML: {err}") from None
     if data is None:

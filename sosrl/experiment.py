@@ -69,6 +69,11 @@ def build(data: dict[str, Any]) -> ExperimentConfig:
     """Build an :class:`ExperimentConfig` from plain data, strictly."""
     data = dict(data)
     env_data = data.pop("env", None)
+    task, train = data.get("task", ExperimentConfig.task), data.get("train")
+    if task in TASKS and (train is None or isinstance(train, dict)):
+        # Keys the config leaves out take the paper's values for its task (SPEC §1), not
+        # box-pushing's; anything else is from_dict's to reject, by name.
+        data["train"] = {**TASKS[task].train_defaults, **(train or {})}
     cfg = from_dict(ExperimentConfig, data)
     env = from_dict(get_task(cfg.task).config_cls, env_data, prefix="env")
     return dataclasses.replace(cfg, env=env)

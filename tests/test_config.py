@@ -21,6 +21,23 @@ def test_paper_preset_matches_the_defaults():
     assert "box_pushing" in presets()
 
 
+@pytest.mark.parametrize("task", ["box_pushing", "self_assembly"])
+def test_keys_left_out_take_the_tasks_paper_values(task):
+    paper = load_config(task)  # the preset spells out the paper's values (SPEC §1)
+    bare = build({"task": task})
+    assert bare.train == paper.train and bare.env == paper.env
+    assert build({"task": "self_assembly"}).train.hidden == (64, 128)
+    assert build({"task": task, "train": {"hidden": [8]}}).train.hidden == (8,)  # given: kept
+
+
+def test_self_assembly_must_start_clear_of_the_target():
+    with pytest.raises(
+        ConfigError, match=r"^env\.box_start: the box must start clear of the target"
+    ):
+        load_config("self_assembly", ["env.box_start=[455, 400, 90]"])  # the goal pose: touching
+    assert load_config("self_assembly", ["env.box_start=[380, 400, 90]"]).env.box_start[0] == 380
+
+
 def test_unknown_key_is_rejected_with_its_dotted_name():
     with pytest.raises(ConfigError, match=r"env\.substep: unknown key"):
         load_config("box_pushing", ["env.substep=3"])
@@ -42,6 +59,12 @@ def test_unknown_key_is_rejected_with_its_dotted_name():
         ("env.distance_input=maybe", "env.distance_input"),
         ("n_agents=0", "n_agents"),
         ("task=sorting", "task"),
+        ("train.eval_every=-1", "train.eval_every"),
+        ("train.eval_noise=2", "train.eval_noise"),
+        ("train.eval_sets=0", "train.eval_sets"),
+        ("train.eval_episodes=0", "train.eval_episodes"),
+        ("train.eval_team_sizes=[2, 0]", "train.eval_team_sizes"),
+        ("train.runs=1e2", "train.runs"),
     ],
 )
 def test_bad_values_name_the_field_and_value(override, field):
@@ -58,6 +81,16 @@ def test_overrides_are_parsed_as_yaml_and_applied():
     assert cfg.n_agents == 3 and cfg.env.w_f == 0.1 and cfg.env.obstacles == ()
     with pytest.raises(ConfigError, match=r"key\.sub=value"):
         apply_overrides({}, ["novalue"])
+
+
+def test_exponents_without_a_dot_are_numbers(tmp_path):
+    # YAML 1.1 (PyYAML's) reads `1e-3` as a string; YAML 1.2 and every user read it as 0.001.
+    assert parse_override("train.lr=1e-3") == (["train", "lr"], 0.001)
+    assert parse_override("x=[2E3, -1.5e+2, 1e]") == (["x"], [2000.0, -150.0, "1e"])
+    path = tmp_path / "c.yaml"
+    path.write_text("train:\n  lr: 5e-4\n  eps_end: 1.0e-2\n")
+    cfg = load_config(str(path), ["env.w_f=1e1"])
+    assert (cfg.train.lr, cfg.train.eps_end, cfg.env.w_f) == (5e-4, 0.01, 10.0)
 
 
 def test_resolved_config_round_trips():

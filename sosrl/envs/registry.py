@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import torch
@@ -28,6 +29,12 @@ class Task:
     """Whether transfer tests draw network sets from the runs whose greedy test succeeded."""
     render_trace: Callable[..., Any]
     """``(config, poses [T, 3], regions, every, scale, caption) -> [H, W, 3]`` motion trace."""
+    test_sets: int = 50
+    """Network sets a transfer test draws by default (SPEC §4: 50 for box-pushing, 100 — all
+    runs — for self-assembly)."""
+    train_defaults: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    """The paper's training values of this task where they differ from ``TrainConfig``'s
+    defaults (box-pushing's), for the keys a config leaves out (SPEC §1's table)."""
 
 
 def _box_pushing_score(result: Any) -> torch.Tensor:
@@ -59,6 +66,7 @@ TASKS: dict[str, Task] = {
         "success %",
         True,
         _box_pushing_trace,
+        50,
     ),
     "self_assembly": Task(
         "self_assembly",
@@ -68,6 +76,8 @@ TASKS: dict[str, Task] = {
         "R_goal",
         False,
         _self_assembly_trace,
+        100,
+        MappingProxyType({"hidden": (64, 128), "eps_end": 0.01, "eps_steps": 250_000}),
     ),
 }
 

@@ -1,4 +1,8 @@
-"""Hyper-parameters of independent deep Q-learning (SPEC §1), defaults from box-pushing."""
+"""Hyper-parameters of independent deep Q-learning (SPEC §1), defaults from box-pushing.
+
+A config of another task takes that task's paper values where they differ (``Task.train_defaults``
+in :mod:`sosrl.envs.registry`, applied by :func:`sosrl.experiment.build`).
+"""
 
 from __future__ import annotations
 
@@ -58,7 +62,7 @@ class TrainConfig:
     out_dir: str = "runs"
     """Folder in which each training gets its own run directory."""
     name: str = ""
-    """Run directory name; default ``<task>-N<n_agents>-<date>-<time>``."""
+    """Run directory name; default ``<task>-N<n_agents>-s<seed>-<date>-<time>``."""
 
     def validate(self, prefix: str = "") -> None:
         p = f"{prefix}." if prefix else ""
@@ -96,10 +100,19 @@ class TrainConfig:
             self.device,
             "must be cpu or cuda[:i]",
         )
+        for field in ("checkpoint_every", "eval_every"):
+            value = getattr(self, field)
+            check(value >= 0, f"{p}{field}", value, "must be an integer >= 0")
+        # The evaluation hooks' settings fail here, not at their first call hours into training.
+        for field in ("eval_sets", "eval_episodes"):
+            value = getattr(self, field)
+            check(value >= 1, f"{p}{field}", value, "must be an integer >= 1")
+        noise = self.eval_noise
+        check(0.0 <= noise <= 1.0, f"{p}eval_noise", noise, "must lie in [0, 1]")
         check(
-            self.checkpoint_every >= 0,
-            f"{p}checkpoint_every",
-            self.checkpoint_every,
-            "must be an integer >= 0",
+            all(n >= 1 for n in self.eval_team_sizes),
+            f"{p}eval_team_sizes",
+            self.eval_team_sizes,
+            "team sizes must be integers >= 1",
         )
         check("/" not in self.name, f"{p}name", self.name, "must be a plain folder name")

@@ -98,3 +98,30 @@ class SelfAssemblyConfig:
                 pose,
                 "the box must lie clear of the walls",
             )
+        check(
+            self._start_gap() > 0,
+            f"{p}box_start",
+            self.box_start,
+            f"the box must start clear of the target (target_pose {self.target_pose}): touching "
+            "it would end every episode at its first step",
+        )
+
+    def _start_gap(self) -> float:
+        """How far the box at ``box_start`` is from touching the target (SPEC §3 geometry)."""
+        import torch
+
+        from sosrl.envs.self_assembly.dynamics import overlap_gap
+
+        x, y, deg = self.box_start
+        tx, ty, tdeg = self.target_pose
+        theta = torch.tensor(math.radians(deg), dtype=torch.float64)
+        gap = overlap_gap(
+            torch.tensor(x, dtype=torch.float64),
+            torch.tensor(y, dtype=torch.float64),
+            theta.cos(),
+            theta.sin(),
+            self.half_extents,
+            (tx, ty, math.radians(tdeg)),
+            self.target_half_extents,
+        )
+        return float(gap)
