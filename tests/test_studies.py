@@ -9,7 +9,7 @@ import yaml
 from sosrl.cli import main
 from sosrl.config import ConfigError
 from sosrl.studies.config import load_study, plan
-from sosrl.studies.report import CellData, magic_team_size
+from sosrl.studies.report import CellData, best_sizes, magic_team_size
 
 TINY = {
     "name": "tiny",
@@ -114,6 +114,14 @@ def test_a_study_directory_refuses_a_different_study(tiny_study, tmp_path):
     assert main(["study", other, "--out", str(study_dir.parent), "--no-progress"]) == 2
 
 
+def test_a_study_out_that_is_a_file_is_refused(tmp_path, capsys):
+    study, blocker = write(tmp_path, TINY), tmp_path / "file"
+    blocker.write_bytes(b"precious")
+    assert main(["study", study, "--out", str(blocker / "sub"), "--no-progress"]) == 2
+    assert f"--out: {blocker} is not a folder" in capsys.readouterr().err
+    assert blocker.read_bytes() == b"precious"
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
@@ -132,6 +140,15 @@ def test_bad_study_configs_are_rejected(tmp_path, change, message):
     path = write(tmp_path, {**TINY, **change})
     with pytest.raises(ConfigError, match=message):
         plan(load_study(path), "quick", [])
+
+
+def test_an_override_may_not_replace_a_grid_key(tmp_path):
+    study = load_study(write(tmp_path, TINY))
+    key = next(iter(study.grid))
+    # Applied after the grid, it would give every cell one value under the grid's labels.
+    with pytest.raises(ConfigError, match=rf"^{key}: is a grid key of study"):
+        plan(study, "quick", [f"{key}=3"])
+    assert plan(study, "quick", ["train.runs=2"])  # any other key may be overridden
 
 
 def test_list_valued_grid_keys_make_distinct_cells(tmp_path):
@@ -175,6 +192,7 @@ def test_magic_team_size_bootstrap():
     tied = magic_team_size([cell(1, [1] * 6), cell(2, [1] * 6)], n_boot=400)
     assert tied["tied_sizes"] == [1, 2]
     assert 0.3 < tied["bootstrap_share"][1] < 0.7  # ties broken at random, not to the smaller
+    assert best_sizes(tied) == "tie: 1, 2" and best_sizes(m) == "2"  # as report.md shows them
     close = [cell(1, [1] * 10 + [0] * 10), cell(2, [1] * 11 + [0] * 9)]
     m = magic_team_size(close, n_boot=500)
     assert m["team_size"] == 2 and m["size_interval_95"] == [1, 2]  # uncertain

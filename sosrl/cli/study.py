@@ -34,13 +34,17 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(item, item, "expected key=value overrides after the study")
     if args.threads < 1:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
+    out = Path(args.out)
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir():
+        raise ConfigError("--out", args.out, f"{existing} is not a folder")
     study = load_study(args.study)
     torch.set_num_threads(args.threads)
     study_dir = run_study(
         study,
         args.scale,
         list(args.overrides),
-        Path(args.out),
+        out,
         LocalBackend(),
         progress=not args.no_progress,
     )

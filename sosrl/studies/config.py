@@ -12,7 +12,14 @@ import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
-from sosrl.config import ConfigError, apply_overrides, check, from_dict, load_yaml
+from sosrl.config import (
+    ConfigError,
+    apply_overrides,
+    check,
+    from_dict,
+    load_yaml,
+    parse_override,
+)
 from sosrl.evaluation.run_eval import EvalConfig
 from sosrl.experiment import ExperimentConfig, build, read_source
 
@@ -116,6 +123,15 @@ def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
     if scale not in ("quick", "paper"):
         raise ConfigError("--scale", scale, "must be quick or paper")
     grid, common, _ = study.at(scale)
+    for text in overrides:  # applied after the grid's values, they would replace them unseen
+        key = ".".join(parse_override(text)[0])
+        if key in grid:
+            raise ConfigError(
+                key,
+                text,
+                f"is a grid key of study {study.name!r}, whose cells set it "
+                f"({list(grid[key])}); run another study to change it",
+            )
     base = read_source(study.base)
     cells = []
     keys = list(grid)

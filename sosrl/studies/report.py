@@ -121,6 +121,13 @@ def _groups(cells: list[CellData], key: str) -> dict[str, list[CellData]]:
     return out
 
 
+def best_sizes(magic: dict[str, Any]) -> str:
+    """The best team size of :func:`magic_team_size`, or every size tied for best: a tie has
+    no single best size (all sizes at a score of 0, early in a study, tie)."""
+    tied = magic["tied_sizes"]
+    return str(magic["team_size"]) if len(tied) == 1 else "tie: " + ", ".join(map(str, tied))
+
+
 def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
     """Best team size by greedy score, with a bootstrap over runs (95 % intervals)."""
     rng = np.random.default_rng(seed)
@@ -407,7 +414,7 @@ def _write_markdown(out, record, summary_rows, transfer, magic, figures, no_sets
             lo, hi = m["size_interval_95"]
             slo, shi = m["score_interval_95"]
             lines.append(
-                f"| {label} | {m['team_size']} | {lo}–{hi} | {m['score']:.1f} | "
+                f"| {label} | {best_sizes(m)} | {lo}–{hi} | {m['score']:.1f} | "
                 f"{slo:.1f}–{shi:.1f} |"
             )
     if no_sets:

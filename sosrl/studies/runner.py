@@ -19,7 +19,7 @@ import yaml
 
 from sosrl.config import ConfigError, to_dict
 from sosrl.evaluation.report_tables import write_table
-from sosrl.evaluation.run_eval import evaluate_run
+from sosrl.evaluation.run_eval import evaluate_run, score_name
 from sosrl.experiment import load_config, resolved
 from sosrl.studies.config import Cell, StudyConfig, plan
 from sosrl.trainers.outputs import atomic_write_text
@@ -132,7 +132,7 @@ def run_study(
         counter["n"] += 1
         if progress:
             print(
-                f"    greedy {rows[0]['score_mean']:.1f}%  "
+                f"    greedy {rows[0]['score_mean']:.1f} {score_name(cell.config.task)}  "
                 f"({time.perf_counter() - started:,.0f} s so far)"
             )
 
