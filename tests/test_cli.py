@@ -138,6 +138,22 @@ def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
     assert (run / "networks.pt").read_bytes() == before
 
 
+def test_a_resume_from_a_bad_checkpoint_fails_before_writing_anything(tmp_path, capsys):
+    from sosrl.experiment import load_config
+    from sosrl.trainers.outputs import write_config
+
+    run = tmp_path / "run"
+    (run / "tb").mkdir(parents=True)
+    write_config(load_config("box_pushing_quick"), run)
+    (run / "checkpoint.pt").write_bytes(b"truncated")
+    (run / "tb" / "events.out.tfevents.1.host").write_bytes(b"what was logged")
+    before = {f.name: f.read_bytes() for f in (run / "tb").iterdir()}
+    assert main(["train", "--resume", str(run)]) == 2
+    assert "checkpoint.pt: not a readable sosrl checkpoint" in capsys.readouterr().err
+    # No new event file (whose start marker would purge the history in TensorBoard's reader).
+    assert {f.name: f.read_bytes() for f in (run / "tb").iterdir()} == before
+
+
 def test_render_self_assembly(tmp_path, capsys):
     assert main(["render", "self_assembly", "n_agents=4", "--out", str(tmp_path / "sa.png")]) == 0
     assert "random" in capsys.readouterr().out

@@ -264,10 +264,10 @@ def test_a_resumed_runs_tensorboard_drops_what_was_logged_after_its_checkpoint(t
     from tensorboard.backend.event_processing.plugin_event_multiplexer import EventMultiplexer
     from torch.utils.tensorboard import SummaryWriter
 
-    from sosrl.trainers.checkpoint import tensorboard_start
+    from sosrl.trainers.checkpoint import FORMAT, tensorboard_start
 
     checkpoint = tmp_path / "checkpoint.pt"
-    torch.save({"env_steps": 25}, checkpoint)
+    torch.save({"format": FORMAT, "env_steps": 25}, checkpoint)
     # The killed run logged steps 10-30 past its checkpoint at 25; the resumed one logs 30-40.
     for steps, resume in (((10, 20, 30), False), ((30, 40), True)):
         if resume:
@@ -403,4 +403,5 @@ def test_checkpoints_keep_the_evaluation_history(tmp_path):
     assert fresh.evaluations == learner.evaluations and fresh.env_steps == 7
     assert checkpoint_step(tmp_path / "c.pt") == 7
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
-    assert checkpoint_step(tmp_path / "bad.pt") == 0
+    with pytest.raises(ValueError, match=r"bad\.pt: not a readable sosrl checkpoint"):
+        checkpoint_step(tmp_path / "bad.pt")

@@ -58,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("train.device", cfg.train.device, "CUDA is not available here")
     if not args.resume:
-        name = cfg.train.name or f"{cfg.task}-N{cfg.n_agents}-{time.strftime('%Y%m%d-%H%M%S')}"
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        name = cfg.train.name or f"{cfg.task}-N{cfg.n_agents}-s{cfg.seed}-{stamp}"
         run_dir = create_run_dir(cfg, name)
     torch.set_num_threads(args.threads)
     from torch.utils.tensorboard import SummaryWriter

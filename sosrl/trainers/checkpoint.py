@@ -55,14 +55,37 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
     return path
 
 
-def checkpoint_step(path: str | Path) -> int:
-    """The env step a checkpoint was written at (0 when it cannot be read: resuming from it
-    then reports why). Memory-mapped, so the replay memories are not read."""
+def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
+    """The state saved in ``path``, checked to be a sosrl checkpoint of this format (a
+    ``ValueError`` naming the file otherwise). Loaded with ``weights_only=True``; with ``mmap``
+    its tensors are mapped, not read."""
+    path = Path(path)
     try:
-        state = torch.load(Path(path), map_location="cpu", weights_only=True, mmap=True)
+        state = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
+    except Exception as err:  # truncated, foreign or hostile file
+        raise ValueError(
+            f"{path}: not a readable sosrl checkpoint ({type(err).__name__})"
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        found = state.get("format") if isinstance(state, dict) else None
+        if isinstance(found, str) and found.startswith("sosrl.checkpoint/"):
+            raise ValueError(
+                f"{path}: checkpoint format {found} was written by another sosrl version; "
+                f"this one reads {FORMAT}"
+            )
+        raise ValueError(f"{path}: not a sosrl checkpoint (format {FORMAT} expected)")
+    return state
+
+
+def checkpoint_step(path: str | Path) -> int:
+    """The env step a checkpoint was written at; a ``ValueError`` when ``path`` is no readable
+    checkpoint (see :func:`read_checkpoint`). Memory-mapped, so the replay memories are not
+    read: a cheap check before a resume opens anything for writing."""
+    state = read_checkpoint(path, mmap=True)
+    try:
         return int(state["env_steps"])
-    except Exception:
-        return 0
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{Path(path)}: checkpoint without a step count") from None
 
 
 def tensorboard_start(path: str | Path, resume: bool) -> int:
@@ -80,20 +103,7 @@ def tensorboard_start(path: str | Path, resume: bool) -> int:
 def load_checkpoint(learner: Learner, path: str | Path) -> None:
     """Restore a checkpoint into a learner freshly built from the same config."""
     path = Path(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # truncated, foreign or hostile file
-        raise ValueError(
-            f"{path}: not a readable sosrl checkpoint ({type(err).__name__})"
-        ) from None
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        found = state.get("format") if isinstance(state, dict) else None
-        if isinstance(found, str) and found.startswith("sosrl.checkpoint/"):
-            raise ValueError(
-                f"{path}: checkpoint format {found} was written by another sosrl version; "
-                f"this one reads {FORMAT}"
-            )
-        raise ValueError(f"{path}: not a sosrl checkpoint (format {FORMAT} expected)")
+    state = read_checkpoint(path)
     device = learner.env.device
     try:
         learner.loss.load_state_dict(state["loss"])

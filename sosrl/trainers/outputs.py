@@ -37,7 +37,13 @@ def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError("train.name", name, f"run directory {run_dir} exists and is not empty")
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_config(cfg, run_dir)
+    try:  # claimed by creating config.yaml exclusively: of two trainings started into one
+        with open(run_dir / "config.yaml", "x") as f:  # directory at once, one fails here
+            f.write(yaml.safe_dump(resolved(cfg), sort_keys=False))
+    except FileExistsError:
+        raise ConfigError(
+            "train.name", name, f"run directory {run_dir} is being used by another training"
+        ) from None
     return run_dir
 
 
