@@ -167,6 +167,41 @@ def test_sosrl_eval_writes_tables(trained_run, capsys):
     assert main(["eval", str(trained_run), "--noise", "2", "--out", "x"]) == 2
     assert main(["eval", str(trained_run), "--team-sizes", "a-b", "--out", "x"]) == 2
     assert main(["eval", str(trained_run.parent / "missing")]) == 2
+    capsys.readouterr()
+    assert main(["eval", str(trained_run), "--team-sizes", "5-3", "--out", "x"]) == 2
+    assert "--team-sizes: the range 5-3 is empty" in capsys.readouterr().err
+    assert main(["eval", str(trained_run), "--device", "gpu", "--out", "x"]) == 2
+    assert "--device: must be cpu or cuda" in capsys.readouterr().err
+    assert not (trained_run / "x").exists()
+
+
+def test_sosrl_eval_refuses_a_run_directory_whose_files_disagree(trained_run, tmp_path, capsys):
+    import shutil
+
+    from sosrl.trainers.outputs import save_networks
+
+    run = tmp_path / "r"
+    shutil.copytree(trained_run, run, ignore=shutil.ignore_patterns("eval"))
+    cfg = load_config(str(run / "config.yaml"))
+    foreign = BatchedDuelingQNet(cfg.train.runs, cfg.n_agents, 29, (64, 128))  # self-assembly's
+    save_networks(foreign, run / "networks.pt", {"task": "self_assembly"})
+    assert main(["eval", str(run)]) == 2
+    assert "networks.pt (runs, agents, hidden)" in capsys.readouterr().err
+    shutil.copy(trained_run / "networks.pt", run / "networks.pt")
+    (run / "summary.json").write_text("{not json")
+    assert main(["eval", str(run)]) == 2
+    assert "summary.json is not a sosrl summary" in capsys.readouterr().err
+    assert not (run / "eval").exists()
+
+
+def test_the_transfer_hook_reports_no_score_while_no_run_qualifies():
+    from sosrl.evaluation.hooks import HookContext, TransferHook
+
+    # Untrained networks on the paper's layout: no run's greedy test succeeds.
+    cfg = load_config("box_pushing", ["train.runs=3", "n_agents=2", "env.max_steps=30"])
+    nets = BatchedDuelingQNet(3, 2, 9, (16,), 6)
+    out = TransferHook([1, 3], episodes=2)(HookContext(cfg, nets, 0, 0, final=False))
+    assert out == {"eval/transfer_p0.1/sets": 0.0}  # a count, not a measured score of 0 %
 
 
 def test_evaluation_hooks_watch_training_without_changing_it():
@@ -194,9 +229,11 @@ def test_evaluation_hooks_watch_training_without_changing_it():
     assert set(last) >= {
         "env_steps",
         "eval/greedy_score",
+        "eval/transfer_p0.1/sets",
         "eval/transfer_p0.1/ts01",
         "eval/transfer_p0.1/ts03",
         "custom/episodes",
     }
+    assert last["eval/transfer_p0.1/sets"] >= 1
     # The last evaluation is of the final networks: its greedy score is the run's greedy test.
     assert last["eval/greedy_score"] == pytest.approx(100.0 * watched.greedy.success.float().mean())

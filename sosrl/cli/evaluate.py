@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import torch
 
 from sosrl.config import ConfigError
+from sosrl.envs.registry import get_task
 from sosrl.evaluation.report_tables import write_table
 from sosrl.evaluation.run_eval import EvalConfig, evaluate_run, read_run, score_name
 
@@ -26,7 +28,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         default="",
         help="test team sizes, e.g. 1-10 or 2,4,8 (default: the trained size)",
     )
-    p.add_argument("--sets", type=int, default=50, help="network sets (runs) to test, at most")
+    p.add_argument(
+        "--sets",
+        type=int,
+        default=None,
+        help="network sets (runs) to test, at most (default: the paper's, 50 for box-pushing, "
+        "100 for self-assembly)",
+    )
     p.add_argument("--episodes", type=int, default=100, help="test episodes per set")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
@@ -36,12 +44,17 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
 def parse_sizes(text: str) -> tuple[int, ...]:
     """``"1-3,8"`` → ``(1, 2, 3, 8)``."""
     sizes: list[int] = []
-    try:
-        for part in filter(None, (p.strip() for p in text.split(","))):
-            lo, _, hi = part.partition("-")
-            sizes += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    except ValueError:
-        raise ConfigError("--team-sizes", text, "expected sizes such as 1-10 or 2,4,8") from None
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        lo, _, hi = part.partition("-")
+        try:
+            first, last = int(lo), int(hi or lo)
+        except ValueError:
+            raise ConfigError(
+                "--team-sizes", text, "expected sizes such as 1-10 or 2,4,8"
+            ) from None
+        if last < first:
+            raise ConfigError("--team-sizes", text, f"the range {part} is empty")
+        sizes += range(first, last + 1)
     return tuple(sizes)
 
 
@@ -57,13 +70,16 @@ def parse_noise(text: str) -> tuple[float, ...]:
 
 def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
-    spec = EvalConfig(
-        parse_noise(args.noise), parse_sizes(args.team_sizes), args.sets, args.episodes
-    )
+    sets = EvalConfig.sets if args.sets is None else args.sets  # checked now, chosen below
+    spec = EvalConfig(parse_noise(args.noise), parse_sizes(args.team_sizes), sets, args.episodes)
     spec.validate()
+    if args.device != "cpu" and not args.device.startswith("cuda"):
+        raise ConfigError("--device", args.device, "must be cpu or cuda[:i]")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("--device", args.device, "CUDA is not available here")
     cfg, _, _ = read_run(run_dir)
+    if args.sets is None:  # SPEC §4: the task's own count
+        spec = dataclasses.replace(spec, sets=get_task(cfg.task).test_sets)
     out = Path(args.out) if args.out else run_dir / "eval"
     if (out / "results.csv").exists():
         raise ConfigError("--out", str(out), "already holds results.csv; choose another --out")
@@ -79,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"evaluating {run_dir} ({cfg.task}, trained with N = {cfg.n_agents})")
     rows = evaluate_run(run_dir, spec, args.seed, args.device, progress=show)
     g = rows[0]
-    print(f"  greedy test: {g['score_mean']:.1f} ± {g['score_sem']:.1f} % of {g['sets']} runs")
+    print(f"  greedy test: {g['score_mean']:.1f} ± {g['score_sem']:.1f} {unit}, {g['sets']} runs")
     if len(rows) == 1:
         print("  no run succeeded in its greedy test: no network set to transfer from")
     out.mkdir(parents=True, exist_ok=True)

@@ -2,5 +2,6 @@
 
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
 from sosrl.envs.outcome import Outcome
+from sosrl.envs.self_assembly import SelfAssemblyConfig, SelfAssemblyEnv
 
-__all__ = ["BoxPushingConfig", "BoxPushingEnv", "Outcome"]
+__all__ = ["BoxPushingConfig", "BoxPushingEnv", "Outcome", "SelfAssemblyConfig", "SelfAssemblyEnv"]

@@ -70,7 +70,9 @@ class TransferHook:
     """Noise-injected transfer scores for ``team_sizes`` (SPEC §4) from the current networks.
 
     Box-pushing takes its network sets from the runs whose greedy test succeeds now (computed
-    here), up to ``sets``; ``episodes`` test episodes per set.
+    here), up to ``sets``; ``episodes`` test episodes per set. Returns ``<prefix>/sets``, the
+    number of network sets tested, and ``<prefix>/tsNN`` per team size, left out while no set
+    qualifies (``<prefix>`` is ``eval/transfer_p<noise>``).
     """
 
     def __init__(
@@ -90,12 +92,11 @@ class TransferHook:
         env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, seed=self.seed)
         success = greedy_test(env, nets, cfg.env.max_steps).success
         runs = network_sets(cfg.task, success, self.sets, torch.Generator().manual_seed(self.seed))
-        out: dict[str, float] = {}
+        prefix = f"eval/transfer_p{self.noise:g}"
+        out: dict[str, float] = {f"{prefix}/sets": float(len(runs))}
+        if not runs:  # no run's networks qualify yet: nothing is measured, not a score of 0
+            return out
         for n in self.team_sizes:
-            tag = f"eval/transfer_p{self.noise:g}/ts{n:02d}"
-            if not runs:
-                out[tag] = 0.0  # no network set qualifies yet
-                continue
             r = transfer_test(
                 cfg.task,
                 cfg.env,
@@ -107,7 +108,7 @@ class TransferHook:
                 cfg.env.max_steps,
                 seed=self.seed,
             )
-            out[tag] = r.mean
+            out[f"{prefix}/ts{n:02d}"] = r.mean
         return out
 
 

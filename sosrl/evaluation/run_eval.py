@@ -61,9 +61,21 @@ def read_run(run_dir: Path) -> tuple[ExperimentConfig, Any, dict]:
             raise ConfigError("RUN_DIR", str(run_dir), f"no {name}: not a finished training")
     cfg = load_config(str(run_dir / "config.yaml"))
     networks = load_networks(run_dir / "networks.pt")
-    if (networks.n_runs, networks.n_agents) != (cfg.train.runs, cfg.n_agents):
-        raise ConfigError("RUN_DIR", str(run_dir), "networks.pt does not match config.yaml")
-    summary = json.loads((run_dir / "summary.json").read_text())
+    shape = (networks.n_runs, networks.n_agents, networks.hidden)
+    if shape != (cfg.train.runs, cfg.n_agents, cfg.train.hidden):
+        raise ConfigError(
+            "RUN_DIR",
+            str(run_dir),
+            f"networks.pt (runs, agents, hidden) {shape} does not match config.yaml's "
+            f"{(cfg.train.runs, cfg.n_agents, cfg.train.hidden)}",
+        )
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+        summary["greedy"]["outcome"]
+    except (ValueError, KeyError, TypeError) as err:
+        raise ConfigError(
+            "RUN_DIR", str(run_dir), f"summary.json is not a sosrl summary ({type(err).__name__})"
+        ) from None
     return cfg, networks, summary
 
 
