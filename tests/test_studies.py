@@ -178,6 +178,20 @@ def test_study_presets_plan():
     assert len(plan(load_study("self_assembly_w_f"), "paper", [])) == 25
 
 
+def test_learning_curves_band_the_sem_of_the_smoothed_mean():
+    from sosrl.studies.report import curve_with_sem
+
+    offset = np.array([[0.0], [2.0]]) + np.zeros((2, 100))
+    x, mean, sem = curve_with_sem(offset)  # 100 episodes: smoothed over 2
+    assert len(x) == len(mean) == 99 and x[0] == 1
+    assert np.allclose(mean, 1.0) and np.allclose(sem, 1.0)  # std [0, 2] / sqrt(2)
+    # Runs that swing in opposite phases: each episode's SEM is 1, but the smoothed runs agree.
+    swing = np.array([1.0, -1.0] * 50)
+    _, mean, sem = curve_with_sem(np.stack([swing, -swing]))
+    assert np.allclose(mean, 0.0) and np.allclose(sem, 0.0)
+    assert np.isnan(curve_with_sem(offset[:1])[2]).all()  # one run: no spread to estimate
+
+
 def test_magic_team_size_bootstrap():
     def cell(n, successes):
         s = 100.0 * np.array(successes, dtype=float)

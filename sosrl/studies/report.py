@@ -159,11 +159,35 @@ def magic_team_size(cells: list[CellData], n_boot: int = 2000, seed: int = 0) ->
     }
 
 
-def _smooth(x: np.ndarray, window: int) -> np.ndarray:
+def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """Moving mean over the last axis: ``[..., E]`` → ``[..., E - window + 1]``."""
     if window <= 1:
         return x
-    kernel = np.ones(window) / window
-    return np.convolve(x, kernel, mode="valid")
+    c = np.cumsum(x, axis=-1)
+    c = np.concatenate([np.zeros_like(c[..., :1]), c], axis=-1)
+    return (c[..., window:] - c[..., :-window]) / window
+
+
+def curve_with_sem(series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A learning curve of ``series`` ``[runs, episodes]`` (SPEC §4: mean ± SEM over runs).
+
+    Each run's curve is smoothed first (a moving mean over 1/50 of the episodes), then the mean
+    and its SEM are taken over runs: the band is the SEM of the smoothed mean, which a
+    smoothing of per-episode SEMs would overstate. Returns ``(episode, mean, sem)``; the SEM
+    is NaN with a single run (no spread to estimate).
+    """
+    runs, episodes = series.shape
+    w = max(1, episodes // 50)
+    smooth = moving_mean(series, w)
+    mean = smooth.mean(0)
+    sem = smooth.std(0, ddof=1) / np.sqrt(runs) if runs > 1 else np.full_like(mean, np.nan)
+    return np.arange(len(mean)) + w // 2, mean, sem
+
+
+def _plot_curve(ax, series: np.ndarray, label: str) -> None:
+    x, mean, sem = curve_with_sem(series)
+    ax.plot(x, mean, label=label)
+    ax.fill_between(x, mean - sem, mean + sem, alpha=0.2)
 
 
 def make_report(study_dir: Path) -> Path:
@@ -182,28 +206,19 @@ def make_report(study_dir: Path) -> Path:
     # Learning curves with SEM bands.
     fig, ax = plt.subplots(figsize=(8, 5))
     for c in cells:
-        r = c.returns
-        mean = r.mean(0)
-        sem = r.std(0, ddof=1) / np.sqrt(r.shape[0]) if r.shape[0] > 1 else np.zeros_like(mean)
-        w = max(1, r.shape[1] // 50)
-        m, s = _smooth(mean, w), _smooth(sem, w)
-        x = np.arange(len(m)) + w // 2
-        ax.plot(x, m, label=_label(c.values))
-        ax.fill_between(x, m - s, m + s, alpha=0.2)
+        _plot_curve(ax, c.returns, _label(c.values))
     ax.set(xlabel="episode", ylabel="return (mean ± SEM over runs)", title="Learning curves")
     ax.legend(fontsize=8)
     figures.append(_save(fig, out / "learning_curves.png", "Learning curves"))
 
-    # Each reward term's learning curve (mean over runs).
+    # Each reward term's learning curve (mean ± SEM over runs, SPEC §4).
     names = list(cells[0].components)
     if names:
         fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.6), squeeze=False)
         for ax, name in zip(axes[0], names, strict=True):
             for c in cells:
-                x = c.components[name].mean(0)
-                w = max(1, len(x) // 50)
-                ax.plot(np.arange(len(x) - w + 1) + w // 2, _smooth(x, w), label=_label(c.values))
-            ax.set(xlabel="episode", title=f"{name} term (mean over runs)")
+                _plot_curve(ax, c.components[name], _label(c.values))
+            ax.set(xlabel="episode", title=f"{name} term (mean ± SEM over runs)")
         axes[0][0].legend(fontsize=7)
         figures.append(_save(fig, out / "reward_terms.png", "Reward terms"))
 
@@ -228,9 +243,7 @@ def make_report(study_dir: Path) -> Path:
         for c in cells:
             rot = c.components["rotation"]
             for ax, series in zip(axes, (c.returns, rot, c.returns - rot), strict=True):
-                m = series.mean(0)
-                w = max(1, len(m) // 50)
-                ax.plot(np.arange(len(m) - w + 1) + w // 2, _smooth(m, w), label=_label(c.values))
+                _plot_curve(ax, series, _label(c.values))
         for ax, title in zip(
             axes, ("total reward", "rotation reward", "total without rotation reward"), strict=True
         ):
