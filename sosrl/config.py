@@ -34,16 +34,26 @@ class _Loader(yaml.SafeLoader):
     there, where YAML 1.1 reads them as strings (it wants a dot: ``1.0e-3``)."""
 
 
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper, quoting the strings that :class:`_Loader` would read as floats (a
+    run named ``1e3``), so that what it writes reads back the same."""
+
+
+_EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$")
+for _cls in (_Loader, _Dumper):
+    _cls.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789."))
 
 
 def read_yaml(text: str) -> Any:
     """``text`` parsed as YAML by the safe loader, exponents without a dot read as floats."""
     return yaml.load(text, Loader=_Loader)  # a SafeLoader: builds plain data only
+
+
+def dump_yaml(data: Any, flow: bool = False) -> str:
+    """Plain ``data`` as YAML that :func:`read_yaml` reads back equal (keys in their order;
+    with ``flow``, on one line, as an override's value)."""
+    text = yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=flow or None)
+    return text.strip().removesuffix("...").strip() if flow else text
 
 
 class ConfigError(ValueError):

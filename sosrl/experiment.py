@@ -70,7 +70,7 @@ def build(data: dict[str, Any]) -> ExperimentConfig:
     data = dict(data)
     env_data = data.pop("env", None)
     task, train = data.get("task", ExperimentConfig.task), data.get("train")
-    if task in TASKS and (train is None or isinstance(train, dict)):
+    if isinstance(task, str) and task in TASKS and (train is None or isinstance(train, dict)):
         # Keys the config leaves out take the paper's values for its task (SPEC §1), not
         # box-pushing's; anything else is from_dict's to reject, by name.
         data["train"] = {**TASKS[task].train_defaults, **(train or {})}

@@ -93,6 +93,7 @@ def test_bench_rejects_bad_arguments(tmp_path):
     assert main(["bench", "--envs", "0"]) == 2
     assert main(["bench", "--envs", "a,b"]) == 2
     assert main(["bench", "--json", str(tmp_path)]) == 2
+    assert main(["bench", "--only", "env", "--breakdown"]) == 2
 
 
 def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
@@ -152,6 +153,30 @@ def test_a_resume_from_a_bad_checkpoint_fails_before_writing_anything(tmp_path, 
     assert "checkpoint.pt: not a readable sosrl checkpoint" in capsys.readouterr().err
     # No new event file (whose start marker would purge the history in TensorBoard's reader).
     assert {f.name: f.read_bytes() for f in (run / "tb").iterdir()} == before
+
+
+def test_run_directories_are_named_by_seed_and_claimed_once(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from sosrl.cli.train import default_run_name
+    from sosrl.config import ConfigError
+    from sosrl.experiment import load_config
+    from sosrl.trainers.outputs import create_run_dir
+
+    cfg = load_config("box_pushing", ["seed=7", f"train.out_dir={tmp_path}"])
+    assert default_run_name(cfg).startswith("box_pushing-N5-s7-")
+    assert create_run_dir(cfg, "a") == tmp_path / "a" and (tmp_path / "a" / "config.yaml").is_file()
+    # Another training claims an empty directory between the check and the write: refused.
+    mkdir = Path.mkdir
+
+    def racing_mkdir(self, *args, **kwargs):
+        mkdir(self, *args, **kwargs)
+        (self / "config.yaml").write_text("theirs")
+
+    monkeypatch.setattr(Path, "mkdir", racing_mkdir)
+    with pytest.raises(ConfigError, match="is being used by another training"):
+        create_run_dir(cfg, "b")
+    assert (tmp_path / "b" / "config.yaml").read_text() == "theirs"
 
 
 def test_render_self_assembly(tmp_path, capsys):

@@ -59,6 +59,7 @@ def test_unknown_key_is_rejected_with_its_dotted_name():
         ("env.distance_input=maybe", "env.distance_input"),
         ("n_agents=0", "n_agents"),
         ("task=sorting", "task"),
+        ("task=[1]", "task"),
         ("train.eval_every=-1", "train.eval_every"),
         ("train.eval_noise=2", "train.eval_noise"),
         ("train.eval_sets=0", "train.eval_sets"),
@@ -98,6 +99,16 @@ def test_resolved_config_round_trips():
     again = build(resolved(cfg))
     assert again == cfg
     assert to_dict(cfg.env)["substeps"] == 7
+
+
+def test_a_run_directorys_config_reads_back_the_same(tmp_path):
+    from sosrl.trainers.outputs import write_config
+
+    # Strings that look like exponents are quoted when written, so they stay strings.
+    cfg = load_config("box_pushing", ["train.name='1e3'", "train.out_dir='5E2'", "train.lr=1e-4"])
+    assert (cfg.train.name, cfg.train.out_dir) == ("1e3", "5E2")
+    write_config(cfg, tmp_path)
+    assert load_config(str(tmp_path / "config.yaml")) == cfg
 
 
 def test_yaml_file_source(tmp_path):

@@ -146,8 +146,11 @@ def test_an_override_may_not_replace_a_grid_key(tmp_path):
     study = load_study(write(tmp_path, TINY))
     key = next(iter(study.grid))
     # Applied after the grid, it would give every cell one value under the grid's labels.
-    with pytest.raises(ConfigError, match=rf"^{key}: is a grid key of study"):
+    with pytest.raises(ConfigError, match=rf"^{key}: sets grid key {key} of study"):
         plan(study, "quick", [f"{key}=3"])
+    w_f = load_study("box_pushing_w_f")  # grid key env.w_f, set through its section
+    with pytest.raises(ConfigError, match=r"^env: sets grid key env\.w_f of study"):
+        plan(w_f, "quick", ["env={w_f: 5}"])
     assert plan(study, "quick", ["train.runs=2"])  # any other key may be overridden
 
 

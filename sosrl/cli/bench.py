@@ -84,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     json_path = output_path(args.json, "--json", ".json") if args.json else None
     if args.threads < 1:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
+    if args.breakdown and args.only == "env":
+        raise ConfigError("--breakdown", "--only env", "times a trainer step: drop --only env")
     if args.agents < 1:
         raise ConfigError("--agents", args.agents, "must be an integer >= 1")
     if args.device.startswith("cuda") and not torch.cuda.is_available():

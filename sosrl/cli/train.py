@@ -31,6 +31,12 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress line")
 
 
+def default_run_name(cfg: ExperimentConfig) -> str:
+    """``<task>-N<n_agents>-s<seed>-<date>-<time>``: trainings of several seeds started in the
+    same second get their own directories."""
+    return f"{cfg.task}-N{cfg.n_agents}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
 def _resume_target(args: argparse.Namespace) -> tuple[ExperimentConfig, Path]:
     if args.config:
         raise ConfigError(
@@ -58,8 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
         raise ConfigError("train.device", cfg.train.device, "CUDA is not available here")
     if not args.resume:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        name = cfg.train.name or f"{cfg.task}-N{cfg.n_agents}-s{cfg.seed}-{stamp}"
+        name = cfg.train.name or default_run_name(cfg)
         run_dir = create_run_dir(cfg, name)
     torch.set_num_threads(args.threads)
     from torch.utils.tensorboard import SummaryWriter

@@ -16,6 +16,7 @@ from sosrl.config import (
     ConfigError,
     apply_overrides,
     check,
+    dump_yaml,
     from_dict,
     load_yaml,
     parse_override,
@@ -104,12 +105,7 @@ def load_study(path: str) -> StudyConfig:
 
 
 def _dotted(values: dict[str, Any]) -> list[str]:
-    import yaml
-
-    return [
-        f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
-        for k, v in values.items()
-    ]
+    return [f"{k}={dump_yaml(v, flow=True)}" for k, v in values.items()]
 
 
 def cell_id(values: dict[str, Any]) -> str:
@@ -125,13 +121,14 @@ def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
     grid, common, _ = study.at(scale)
     for text in overrides:  # applied after the grid's values, they would replace them unseen
         key = ".".join(parse_override(text)[0])
-        if key in grid:
-            raise ConfigError(
-                key,
-                text,
-                f"is a grid key of study {study.name!r}, whose cells set it "
-                f"({list(grid[key])}); run another study to change it",
-            )
+        for g in grid:  # the key itself, a section holding it (env={w_f: 5}), or a part of it
+            if key == g or g.startswith(key + ".") or key.startswith(g + "."):
+                raise ConfigError(
+                    key,
+                    text,
+                    f"sets grid key {g} of study {study.name!r}, whose cells set it "
+                    f"({list(grid[g])}); run another study to change it",
+                )
     base = read_source(study.base)
     cells = []
     keys = list(grid)

@@ -163,7 +163,7 @@ def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
     """Moving mean over the last axis: ``[..., E]`` → ``[..., E - window + 1]``."""
     if window <= 1:
         return x
-    c = np.cumsum(x, axis=-1)
+    c = np.cumsum(x, axis=-1, dtype=np.float64)  # float32 running sums over 16,000 episodes drift
     c = np.concatenate([np.zeros_like(c[..., :1]), c], axis=-1)
     return (c[..., window:] - c[..., :-window]) / window
 

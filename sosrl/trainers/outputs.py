@@ -19,9 +19,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
-import yaml
 
-from sosrl.config import ConfigError
+from sosrl.config import ConfigError, dump_yaml
 from sosrl.experiment import ExperimentConfig, resolved
 from sosrl.modules.dueling import BatchedDuelingQNet
 
@@ -39,7 +38,7 @@ def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     try:  # claimed by creating config.yaml exclusively: of two trainings started into one
         with open(run_dir / "config.yaml", "x") as f:  # directory at once, one fails here
-            f.write(yaml.safe_dump(resolved(cfg), sort_keys=False))
+            f.write(dump_yaml(resolved(cfg)))
     except FileExistsError:
         raise ConfigError(
             "train.name", name, f"run directory {run_dir} is being used by another training"
@@ -49,7 +48,7 @@ def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
 
 def write_config(cfg: ExperimentConfig, run_dir: Path) -> None:
     """``config.yaml``: the resolved config, written before training starts."""
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(resolved(cfg), sort_keys=False))
+    atomic_write_text(run_dir / "config.yaml", dump_yaml(resolved(cfg)))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
