@@ -9,7 +9,8 @@ import yaml
 from sosrl.cli import main
 from sosrl.config import ConfigError
 from sosrl.studies.config import load_study, plan
-from sosrl.studies.report import CellData, best_sizes, magic_team_size
+from sosrl.studies.report import CellData
+from sosrl.studies.statistics import best_sizes, curve_with_sem, magic_team_size
 
 TINY = {
     "name": "tiny",
@@ -182,7 +183,6 @@ def test_study_presets_plan():
 
 
 def test_learning_curves_band_the_sem_of_the_smoothed_mean():
-    from sosrl.studies.report import curve_with_sem
 
     offset = np.array([[0.0], [2.0]]) + np.zeros((2, 100))
     x, mean, sem = curve_with_sem(offset)  # 100 episodes: smoothed over 2
