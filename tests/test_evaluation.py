@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from tests_helpers import EASY_LAYOUT
@@ -122,6 +123,16 @@ def test_hooks_test_copies_and_leave_the_training_networks_alone():
     copy = cpu_copy(net)
     assert copy is not net and copy.weights[0].data_ptr() != net.weights[0].data_ptr()
     assert net.weights[0].dtype == torch.float64 and torch.equal(copy.weights[0], net.weights[0])
+
+
+def test_the_sem_is_undefined_for_a_single_value():
+    from sosrl.evaluation.report_tables import standard_error
+
+    assert standard_error(torch.tensor([0.0, 2.0])) == pytest.approx(1.0)  # std √2, over √2
+    assert standard_error([1.0, 2.0, 3.0, 4.0]) == pytest.approx((5 / 3) ** 0.5 / 2)
+    assert np.isnan(standard_error([75.0])) and np.isnan(standard_error([]))
+    one_set = TransferResult("box_pushing", 2, 4, 0.1, 5, [0], [80.0])
+    assert one_set.mean == 80.0 and np.isnan(one_set.sem)  # not "80 ± 0"
 
 
 def test_transfer_is_batched_and_seeded():

@@ -1,4 +1,4 @@
-"""Evaluation tables: CSV and JSON with mean, SEM and counts, written atomically."""
+"""Evaluation tables: CSV and JSON with mean, SEM and counts, written atomically; the SEM."""
 
 from __future__ import annotations
 
@@ -9,6 +9,18 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+
+def standard_error(x: Any) -> float:
+    """Standard error of the mean of the values ``x`` (1-D; a tensor, array or list): sample
+    standard deviation (ddof = 1) over √n. NaN for fewer than two values, which hold no spread
+    to estimate it from (reporting 0 would claim a certainty they do not give)."""
+    values = np.asarray(x, dtype=np.float64).reshape(-1)
+    if values.size < 2:
+        return float("nan")
+    return float(values.std(ddof=1) / np.sqrt(values.size))
 
 
 def write_table(rows: Sequence[dict[str, Any]], path_stem: Path) -> tuple[Path, Path]:

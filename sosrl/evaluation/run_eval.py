@@ -16,6 +16,7 @@ import torch
 
 from sosrl.config import ConfigError, check
 from sosrl.envs.registry import get_task
+from sosrl.evaluation.report_tables import standard_error
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.experiment import ExperimentConfig, load_config
 
@@ -86,7 +87,7 @@ def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
         x = torch.tensor(greedy["score_per_run"], dtype=torch.float32)
     else:  # box-pushing's score from the outcomes alone
         x = 100.0 * (torch.tensor(greedy["outcome"]) == 1).float()
-    sem = float(x.std() / len(x) ** 0.5) if len(x) > 1 else 0.0
+    sem = standard_error(x)
     return {
         "test": "greedy",
         "task": cfg.task,

@@ -18,6 +18,7 @@ import torch
 from sosrl.envs.registry import get_task, make_env
 from sosrl.evaluation.deployment import draw_teams
 from sosrl.evaluation.play import play
+from sosrl.evaluation.report_tables import standard_error
 from sosrl.modules.dueling import BatchedDuelingQNet
 
 MAX_DEPLOYED_PARAMETERS = 64_000_000
@@ -44,8 +45,7 @@ class TransferResult:
 
     @property
     def sem(self) -> float:
-        x = torch.tensor(self.set_scores)
-        return float(x.std() / len(x) ** 0.5) if len(x) > 1 else 0.0
+        return standard_error(self.set_scores)
 
     def row(self) -> dict[str, Any]:
         """A table row: the setting, mean, SEM and counts."""

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from sosrl.config import ConfigError
-from sosrl.evaluation.report_tables import write_table
+from sosrl.evaluation.report_tables import standard_error, write_table
 from sosrl.experiment import load_config
 from sosrl.studies.statistics import best_sizes, curve_with_sem, magic_team_size
 
@@ -170,7 +170,7 @@ def make_report(study_dir: Path) -> Path:
                 **c.values,
                 "runs": len(x),
                 "greedy_score": float(x.mean()),
-                "greedy_sem": float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0,
+                "greedy_sem": standard_error(x),
                 "final_return": float(c.returns[:, -max(1, c.returns.shape[1] // 10) :].mean()),
             }
         )

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDictBase
 
 from sosrl.envs.outcome import Outcome
+from sosrl.evaluation.report_tables import standard_error
 
 
 class EpisodeLog:
@@ -108,8 +109,7 @@ class EpisodeLog:
             x = per_run[~per_run.isnan()]
             if x.numel() == 0:
                 return {}
-            sem = float(x.std(unbiased=True) / x.numel() ** 0.5) if x.numel() > 1 else 0.0
-            out[name] = (float(x.mean()), sem, int(x.numel()))
+            out[name] = (float(x.mean()), standard_error(x), int(x.numel()))
         return out
 
     def state_dict(self) -> dict:

@@ -24,6 +24,7 @@ import torch
 from sosrl.envs.registry import make_env
 from sosrl.evaluation.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.evaluation.play import GreedyResult, greedy_test
+from sosrl.evaluation.report_tables import standard_error
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
 from sosrl.trainers.episodes import EpisodeLog
@@ -193,9 +194,8 @@ def _log_scalars(
         x = values[~values.isnan()]
         if x.numel() == 0:
             break
-        sem = float(x.std() / x.numel() ** 0.5) if x.numel() > 1 else 0.0
         logger.add_scalar(f"episode/{name}", float(x.mean()), step)
-        logger.add_scalar(f"episode/{name}_sem", sem, step)
+        logger.add_scalar(f"episode/{name}_sem", standard_error(x), step)  # NaN: one run
     if per_run_returns:  # each run's return and reward terms: runs/<metric>/<run>
         for name, values in per_run.items():
             if name != "return" and not name.startswith("reward_"):
