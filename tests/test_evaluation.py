@@ -197,12 +197,46 @@ def test_sosrl_eval_refuses_a_run_directory_whose_files_disagree(trained_run, tm
     foreign = BatchedDuelingQNet(cfg.train.runs, cfg.n_agents, 29, (64, 128))  # self-assembly's
     save_networks(foreign, run / "networks.pt", {"task": "self_assembly"})
     assert main(["eval", str(run)]) == 2
-    assert "networks.pt (runs, agents, hidden)" in capsys.readouterr().err
+    assert "networks.pt (runs, agents, inputs, hidden, actions)" in capsys.readouterr().err
+    wider = BatchedDuelingQNet(
+        cfg.train.runs, cfg.n_agents, 10, cfg.train.hidden
+    )  # 10 inputs, not 9
+    save_networks(wider, run / "networks.pt", {"task": "box_pushing"})
+    assert main(["eval", str(run)]) == 2
+    assert "10, (16,), 6) does not match config.yaml's (4, 2, 9, (16,), 6)" in (
+        capsys.readouterr().err
+    )
     shutil.copy(trained_run / "networks.pt", run / "networks.pt")
     (run / "summary.json").write_text("{not json")
     assert main(["eval", str(run)]) == 2
     assert "summary.json is not a sosrl summary" in capsys.readouterr().err
     assert not (run / "eval").exists()
+
+
+def test_sosrl_eval_draws_the_tasks_own_number_of_sets(trained_run, tmp_path, monkeypatch):
+    import sosrl.cli.evaluate as evaluate
+
+    sa = ["self_assembly_quick", "train.runs=2", "train.episodes=2", "env.max_steps=5"]
+    argv = ["train", *sa, f"train.out_dir={tmp_path}", "train.name=sa", "--no-progress"]
+    assert main(argv) == 0
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def evaluate_run(run_dir, spec, *args, **kwargs):
+        seen.append(spec.sets)
+        raise Stop
+
+    monkeypatch.setattr(evaluate, "evaluate_run", evaluate_run)
+    for run, extra in (
+        (tmp_path / "sa", []),
+        (trained_run, []),
+        (tmp_path / "sa", ["--sets", "7"]),
+    ):
+        with pytest.raises(Stop):
+            main(["eval", str(run), "--out", str(tmp_path / "out"), *extra])
+    assert seen == [100, 50, 7]  # SPEC §4: all 100 sets for self-assembly, 50 for box-pushing
 
 
 def test_the_transfer_hook_reports_no_score_while_no_run_qualifies():

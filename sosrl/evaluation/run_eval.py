@@ -15,10 +15,11 @@ from typing import Any
 import torch
 
 from sosrl.config import ConfigError, check
-from sosrl.envs.registry import get_task
+from sosrl.envs.registry import get_task, make_env
 from sosrl.evaluation.report_tables import standard_error
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.experiment import ExperimentConfig, load_config
+from sosrl.modules.policy import q_net_for_env
 
 
 @dataclass(frozen=True)
@@ -62,13 +63,17 @@ def read_run(run_dir: Path) -> tuple[ExperimentConfig, Any, dict]:
             raise ConfigError("RUN_DIR", str(run_dir), f"no {name}: not a finished training")
     cfg = load_config(str(run_dir / "config.yaml"))
     networks = load_networks(run_dir / "networks.pt")
-    shape = (networks.n_runs, networks.n_agents, networks.hidden)
-    if shape != (cfg.train.runs, cfg.n_agents, cfg.train.hidden):
+    # What config.yaml's task and env make: one world is enough to read the sizes off its specs.
+    expected = q_net_for_env(make_env(cfg.task, 1, cfg.n_agents, cfg.env), cfg.train.hidden)
+    sizes = ("in_features", "hidden", "n_actions")
+    shape = (networks.n_runs, networks.n_agents, *(getattr(networks, k) for k in sizes))
+    wanted = (cfg.train.runs, cfg.n_agents, *(getattr(expected, k) for k in sizes))
+    if shape != wanted:
         raise ConfigError(
             "RUN_DIR",
             str(run_dir),
-            f"networks.pt (runs, agents, hidden) {shape} does not match config.yaml's "
-            f"{(cfg.train.runs, cfg.n_agents, cfg.train.hidden)}",
+            f"networks.pt (runs, agents, inputs, hidden, actions) {shape} does not match "
+            f"config.yaml's {wanted}",
         )
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
