@@ -74,6 +74,16 @@ def check(condition: bool, field: str, value: Any, reason: str) -> None:
         raise ConfigError(field, value, reason)
 
 
+DEVICE = re.compile(r"cpu|cuda(:[0-9]+)?")
+"""The torch devices sosrl runs on: ``cpu``, ``cuda`` or ``cuda:<index>``."""
+
+
+def check_device(value: Any, field: str) -> None:
+    """Raise :class:`ConfigError` for ``field`` unless ``value`` is a device of :data:`DEVICE`."""
+    ok = isinstance(value, str) and DEVICE.fullmatch(value) is not None
+    check(ok, field, value, "must be cpu, cuda or cuda:<index>")
+
+
 def _join(prefix: str, name: str) -> str:
     return f"{prefix}.{name}" if prefix else name
 

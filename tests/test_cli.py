@@ -94,6 +94,7 @@ def test_bench_rejects_bad_arguments(tmp_path):
     assert main(["bench", "--envs", "a,b"]) == 2
     assert main(["bench", "--json", str(tmp_path)]) == 2
     assert main(["bench", "--only", "env", "--breakdown"]) == 2
+    assert main(["bench", "--device", "cuda0"]) == 2
 
 
 def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):

@@ -60,6 +60,8 @@ def test_unknown_key_is_rejected_with_its_dotted_name():
         ("n_agents=0", "n_agents"),
         ("task=sorting", "task"),
         ("task=[1]", "task"),
+        ("train.device=cudafoo", "train.device"),
+        ("train.device=gpu", "train.device"),
         ("train.eval_every=-1", "train.eval_every"),
         ("train.eval_noise=2", "train.eval_noise"),
         ("train.eval_sets=0", "train.eval_sets"),

@@ -182,7 +182,7 @@ def test_sosrl_eval_writes_tables(trained_run, capsys):
     assert main(["eval", str(trained_run), "--team-sizes", "5-3", "--out", "x"]) == 2
     assert "--team-sizes: the range 5-3 is empty" in capsys.readouterr().err
     assert main(["eval", str(trained_run), "--device", "gpu", "--out", "x"]) == 2
-    assert "--device: must be cpu or cuda" in capsys.readouterr().err
+    assert "--device: must be cpu, cuda or cuda:<index>" in capsys.readouterr().err
     assert not (trained_run / "x").exists()
 
 

@@ -25,7 +25,7 @@ from sosrl.bench import ENV_BENCHES
 from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.training import bench_side_by_side, bench_stock
-from sosrl.cli.common import output_path
+from sosrl.cli.common import output_path, require_device
 from sosrl.config import ConfigError
 
 ENV_SIZES = (1, 100, 1_000, 10_000)
@@ -88,8 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--breakdown", "--only env", "times a trainer step: drop --only env")
     if args.agents < 1:
         raise ConfigError("--agents", args.agents, "must be an integer >= 1")
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError("--device", args.device, "CUDA is not available on this machine")
+    require_device(args.device, "--device")
     torch.set_num_threads(args.threads)
     min_time = 0.25 if args.quick else 2.0
     rows: list[dict] = []

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sosrl.config import ConfigError
+import torch
+
+from sosrl.config import ConfigError, check_device
 from sosrl.experiment import ExperimentConfig, load_config
 
 DEFAULT_PRESET = "box_pushing"
@@ -45,3 +47,10 @@ def output_path(value: str, field: str, suffix: str) -> Path:
     if not parent.is_dir():
         raise ConfigError(field, value, f"{parent} is not a folder")
     return path
+
+
+def require_device(value: str, field: str) -> None:
+    """Refuse, before any work, a device that is not ``cpu``/``cuda[:i]`` or not present here."""
+    check_device(value, field)
+    if value.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(field, value, "CUDA is not available on this machine")

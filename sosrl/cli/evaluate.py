@@ -6,8 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-import torch
-
+from sosrl.cli.common import require_device
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.evaluation.report_tables import write_table
@@ -73,10 +72,7 @@ def run(args: argparse.Namespace) -> int:
     sets = EvalConfig.sets if args.sets is None else args.sets  # checked now, chosen below
     spec = EvalConfig(parse_noise(args.noise), parse_sizes(args.team_sizes), sets, args.episodes)
     spec.validate()
-    if args.device != "cpu" and not args.device.startswith("cuda"):
-        raise ConfigError("--device", args.device, "must be cpu or cuda[:i]")
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError("--device", args.device, "CUDA is not available here")
+    require_device(args.device, "--device")
     cfg, _, _ = read_run(run_dir)
     if args.sets is None:  # SPEC §4: the task's own count
         spec = dataclasses.replace(spec, sets=get_task(cfg.task).test_sets)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from sosrl.cli.common import add_config_arguments, config_from_args
+from sosrl.cli.common import add_config_arguments, config_from_args, require_device
 from sosrl.config import ConfigError
 from sosrl.experiment import ExperimentConfig, load_config
 from sosrl.trainers.checkpoint import tensorboard_start
@@ -61,8 +61,7 @@ def run(args: argparse.Namespace) -> int:
             return 0
     else:
         cfg = config_from_args(args.config, default=QUICK_PRESET)
-    if cfg.train.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError("train.device", cfg.train.device, "CUDA is not available here")
+    require_device(cfg.train.device, "train.device")
     if not args.resume:
         name = cfg.train.name or default_run_name(cfg)
         run_dir = create_run_dir(cfg, name)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from sosrl.config import check
+from sosrl.config import check, check_device
 
 
 @dataclass(frozen=True)
@@ -94,12 +94,7 @@ class TrainConfig:
         for field in ("eps_init", "eps_end"):
             value = getattr(self, field)
             check(0.0 <= value <= 1.0, f"{p}{field}", value, "must lie in [0, 1]")
-        check(
-            self.device == "cpu" or self.device.startswith("cuda"),
-            f"{p}device",
-            self.device,
-            "must be cpu or cuda[:i]",
-        )
+        check_device(self.device, f"{p}device")
         for field in ("checkpoint_every", "eval_every"):
             value = getattr(self, field)
             check(value >= 0, f"{p}{field}", value, "must be an integer >= 0")
