@@ -178,6 +178,18 @@ def test_run_directories_are_named_by_seed_and_claimed_once(tmp_path, monkeypatc
     with pytest.raises(ConfigError, match="is being used by another training"):
         create_run_dir(cfg, "b")
     assert (tmp_path / "b" / "config.yaml").read_text() == "theirs"
+    assert [f.name for f in (tmp_path / "b").iterdir()] == ["config.yaml"]  # no temporary left
+    # Where the file system has no hard links, an exclusive create claims it just the same.
+    import os
+
+    def no_links(src, dst):
+        raise PermissionError("hard links not supported")
+
+    monkeypatch.setattr(os, "link", no_links)
+    with pytest.raises(ConfigError, match="is being used by another training"):
+        create_run_dir(cfg, "c")
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    assert load_config(str(create_run_dir(cfg, "d") / "config.yaml")) == cfg
 
 
 def test_render_self_assembly(tmp_path, capsys):

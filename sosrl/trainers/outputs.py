@@ -36,13 +36,25 @@ def create_run_dir(cfg: ExperimentConfig, name: str) -> Path:
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ConfigError("train.name", name, f"run directory {run_dir} exists and is not empty")
     run_dir.mkdir(parents=True, exist_ok=True)
-    try:  # claimed by creating config.yaml exclusively: of two trainings started into one
-        with open(run_dir / "config.yaml", "x") as f:  # directory at once, one fails here
-            f.write(dump_yaml(resolved(cfg)))
+    # The directory is claimed by config.yaml appearing, whole, under a name that must not exist
+    # yet: of two trainings started into one directory at once, one fails here.
+    target = run_dir / "config.yaml"
+    tmp = run_dir / f".config.yaml.{os.getpid()}.tmp"
+    text = dump_yaml(resolved(cfg))
+    tmp.write_text(text)
+    try:
+        try:
+            os.link(tmp, target)  # atomic, and refuses an existing target
+        except FileExistsError:
+            raise
+        except OSError:  # a file system without hard links: an exclusive create instead
+            with open(target, "x") as f:
+                f.write(text)
     except FileExistsError:
-        raise ConfigError(
-            "train.name", name, f"run directory {run_dir} is being used by another training"
-        ) from None
+        busy = f"run directory {run_dir} is being used by another training"
+        raise ConfigError("train.name", name, busy) from None
+    finally:
+        tmp.unlink()
     return run_dir
 
 
