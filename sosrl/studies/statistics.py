@@ -4,8 +4,9 @@ The magic team size is the size with the best greedy score; its uncertainty come
 bootstrap over runs (runs resampled with replacement within every cell, the argmax taken again).
 The score interval is a bootstrap of the best of several cells' means, which leans high (the
 maximum of noisy means overestimates the best true mean): read it as the spread of the best
-score, not a confidence interval for the best size's own score. Runs of different cells share
-their seeds (every cell has the study's ``seed``), so the cells'
+score, not a confidence interval for the best size's own score.
+
+Runs of different cells share their seeds (every cell has the study's ``seed``), so the cells'
 samples are paired; intervals that treat them as independent are conservative.
 """
 
