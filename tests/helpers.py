@@ -22,6 +22,15 @@ EASY_LAYOUT = [
     "train.log_every=100",
 ]
 """No obstacle and the goal line 87.5 px away: a team of two learns it in ~150 episodes."""
+EASY_STUDY_LAYOUT = {
+    "env.obstacles": [],
+    "env.box_start": [130, 240, 0],
+    "env.goal": [330, 240],
+    "env.goal_line_x": 330,
+    "env.max_steps": 60,
+    "train.eps_end": 0.05,
+}
+"""The easy layout as a study's overrides (its cells add their runs, episodes, ε)."""
 
 needs_compiler = pytest.mark.skipif(
     shutil.which("c++") is None and shutil.which("g++") is None,

@@ -211,7 +211,7 @@ def test_a_pack_trains_on_cuda():
 
 
 def test_a_study_packs_its_cells_and_splits_what_memory_cannot_hold(monkeypatch, tmp_path):
-    from sosrl.studies import runner
+    from sosrl.studies import units as runner
     from sosrl.studies.config import StudyConfig, plan
 
     study = StudyConfig(
@@ -220,18 +220,25 @@ def test_a_study_packs_its_cells_and_splits_what_memory_cannot_hold(monkeypatch,
         overrides={"train.runs": 2},
     )
     cells = plan(study, "quick", [])
-    units, message = runner._packs(tmp_path, cells, pack=True, pack_max=None)
-    assert [[c.id for c in u] for u in units] == [
-        ["env.w_f=0.0,n_agents=2", "env.w_f=1.0,n_agents=2", "env.w_f=10.0,n_agents=2"],
+    units, message = runner.plan_trainings(tmp_path, cells, pack=True, pack_max=None)
+    assert [[c.id for c in u] for u in units] == [  # the largest training first
         ["env.w_f=0.0,n_agents=3", "env.w_f=1.0,n_agents=3", "env.w_f=10.0,n_agents=3"],
+        ["env.w_f=0.0,n_agents=2", "env.w_f=1.0,n_agents=2", "env.w_f=10.0,n_agents=2"],
     ]
     assert message is None
-    monkeypatch.setattr(runner, "runs_that_fit", lambda cfg: 4)  # room for two cells a pack
-    units, message = runner._packs(tmp_path, cells, pack=True, pack_max=None)
+    monkeypatch.setattr(runner, "runs_that_fit", lambda cfg, share: 4)  # room for two cells a pack
+    units, message = runner.plan_trainings(tmp_path, cells, pack=True, pack_max=None)
     assert [len(u) for u in units] == [2, 2, 1, 1]
     assert "split into 4 trainings of at most 4 runs" in message
-    units, _ = runner._packs(tmp_path, cells, pack=False, pack_max=None)
+    units, _ = runner.plan_trainings(tmp_path, cells, pack=False, pack_max=None)
     assert [len(u) for u in units] == [1] * 6
+    # On a cluster: no slot idle while another trains everything; a worker's memory limit.
+    monkeypatch.setattr(runner, "runs_that_fit", lambda cfg, share: 100)
+    units, _ = runner.plan_trainings(tmp_path, cells, True, None, slots=4)
+    assert len(units) == 6  # at most 12 / 4 = 3 runs a training: one cell of 2 runs each
+    per_run = max(runner.bytes_per_run(c.config) for c in cells)
+    units, _ = runner.plan_trainings(tmp_path, cells, True, None, slots=2, slot_bytes=8 * per_run)
+    assert [len(u) for u in units] == [2, 2, 1, 1]  # 4 runs fit in half of 8 runs' memory
     assert runner.pack_id(units[0]) == runner.pack_id(list(units[0]))  # a name of its cells
     # A study run again keeps the packs it started, whatever memory says now; cells whose
     # training is done join no pack.
@@ -245,10 +252,10 @@ def test_a_study_packs_its_cells_and_splits_what_memory_cannot_hold(monkeypatch,
     done = tmp_path / "cells" / cells[4].id
     done.mkdir(parents=True)
     (done / "summary.json").write_text("{}")
-    monkeypatch.setattr(runner, "runs_that_fit", lambda cfg: 100)
-    units, _ = runner._packs(tmp_path, cells, pack=True, pack_max=None)
+    monkeypatch.setattr(runner, "runs_that_fit", lambda cfg, share: 100)
+    units, _ = runner.plan_trainings(tmp_path, cells, pack=True, pack_max=None)
     assert [[c.id for c in u] for u in units] == [
+        [cells[1].id, cells[3].id, cells[5].id],
         ids,
         [cells[4].id],
-        [cells[1].id, cells[3].id, cells[5].id],
     ]

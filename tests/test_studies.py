@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from helpers import EASY_STUDY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
@@ -16,12 +17,7 @@ TINY = {
     "base": "box_pushing",
     "grid": {"n_agents": [2, 3]},
     "overrides": {
-        "env.obstacles": [],
-        "env.box_start": [130, 240, 0],
-        "env.goal": [330, 240],
-        "env.goal_line_x": 330,
-        "env.max_steps": 60,
-        "train.eps_end": 0.05,
+        **EASY_STUDY_LAYOUT,
         "train.eps_steps": 2000,
         "train.runs": 2,
         "train.episodes": 40,
@@ -140,6 +136,37 @@ def test_a_study_out_that_is_a_file_is_refused(tmp_path, capsys):
     assert main(["study", study, "--out", str(blocker / "sub"), "--no-progress"]) == 2
     assert f"--out: {blocker} is not a folder" in capsys.readouterr().err
     assert blocker.read_bytes() == b"precious"
+
+
+@pytest.mark.parametrize(
+    ("args", "msg"),
+    [
+        (["--cluster", "remote"], "--cluster: expected local, local:K or tcp://HOST:PORT"),
+        (["--cluster", "local:0"], "--cluster: local:K needs a number of workers K >= 1"),
+        (["--cluster", "tcp://127.0.0.1"], "--cluster: expected local, local:K or tcp://"),
+        (["--dashboard"], "--dashboard: needs --cluster local[:K]"),
+        (["--lease-timeout", "0"], "--lease-timeout: must be a finite number of seconds > 0"),
+        (["--lease-timeout", "inf"], "--lease-timeout: must be a finite number of seconds > 0"),
+        (["--dashboard", "--cluster", "tcp://127.0.0.1:8786"], "--dashboard: needs --cluster"),
+    ],
+)
+def test_bad_cluster_options_are_refused_before_anything_is_written(tmp_path, capsys, args, msg):
+    study = write(tmp_path, TINY)
+    assert main(["study", study, "--out", str(tmp_path / "out"), *args]) == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_cluster_without_dask_installed_is_a_one_line_error(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    study = write(tmp_path, TINY)
+    assert main(["study", study, "--out", str(tmp_path / "out"), "--cluster", "local:2"]) == 2
+    assert 'needs Dask distributed, an optional extra: pip install "sosrl[cluster]"' in (
+        capsys.readouterr().err
+    )
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize(

@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from contextlib import ExitStack
 from pathlib import Path
 
 import torch
 
 from sosrl.config import ConfigError
-from sosrl.studies.config import load_study
-from sosrl.studies.runner import LocalBackend, run_study
+from sosrl.envs.registry import get_task
+from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
+from sosrl.studies.config import STUDY_RECORD, load_study
+from sosrl.studies.lease import STALE_AFTER
+from sosrl.studies.runner import LocalBackend, StudyFailed, planned, run_study
+from sosrl.studies.status import format_status, study_status
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -38,6 +45,31 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         default=None,
         help="runs per packed training, at most (default: what fits in half the memory)",
     )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="local[:K]|tcp://HOST:PORT",
+        help="train the cells on Dask workers: a local cluster of K workers on 127.0.0.1 "
+        "(default K: cores // --threads), or a running scheduler; needs the [cluster] extra",
+    )
+    p.add_argument(
+        "--dashboard",
+        action="store_true",
+        help="with --cluster local: serve Dask's dashboard on 127.0.0.1:8787",
+    )
+    p.add_argument(
+        "--lease-timeout",
+        type=float,
+        default=STALE_AFTER,
+        metavar="SECONDS",
+        help="a cell whose training sent no heartbeat for this long is taken over "
+        f"(default {STALE_AFTER:.0f})",
+    )
+    p.add_argument(
+        "--status",
+        action="store_true",
+        help="print every cell's state, episodes and score, and the time left; train nothing",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,21 +80,53 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
     if args.pack_max is not None and args.pack_max < 1:
         raise ConfigError("--pack-max", args.pack_max, "must be an integer >= 1")
+    if not (math.isfinite(args.lease_timeout) and args.lease_timeout > 0):
+        why = "must be a finite number of seconds > 0"
+        raise ConfigError("--lease-timeout", args.lease_timeout, why)
+    if args.dashboard and (args.cluster is None or parse_cluster(args.cluster)[0] != "local"):
+        raise ConfigError("--dashboard", True, "needs --cluster local[:K]")
+    if args.cluster is not None:
+        parse_cluster(args.cluster)
     out = Path(args.out)
     existing = next(p for p in (out, *out.parents) if p.exists())
     if not existing.is_dir():
         raise ConfigError("--out", args.out, f"{existing} is not a folder")
     study = load_study(args.study)
+    if args.status:
+        return _status(study, args)
+    planned(study, args.scale, list(args.overrides), out)  # a mismatch: before any cluster
     torch.set_num_threads(args.threads)
-    study_dir = run_study(
-        study,
-        args.scale,
-        list(args.overrides),
-        out,
-        LocalBackend(),
-        progress=not args.no_progress,
-        pack=not args.no_pack,
-        pack_max=args.pack_max,
-    )
+    options = {
+        "progress": not args.no_progress,
+        "pack": not args.no_pack,
+        "pack_max": args.pack_max,
+        "threads": args.threads,
+        "stale_after": args.lease_timeout,
+    }
+    with ExitStack() as stack:
+        backend = LocalBackend()
+        if args.cluster is not None:
+            client = stack.enter_context(
+                connect(args.cluster, threads=args.threads, dashboard=args.dashboard)
+            )
+            if args.dashboard:
+                print(f"dashboard: {client.dashboard_link}", flush=True)
+            backend = DaskBackend(client)
+        try:
+            study_dir = run_study(study, args.scale, list(args.overrides), out, backend, **options)
+        except StudyFailed as failed:
+            print(f"sosrl study: {failed}", file=sys.stderr)
+            return 1
     print(f"study done: {study_dir}  (next: sosrl report {study_dir})")
+    return 0
+
+
+def _status(study, args: argparse.Namespace) -> int:
+    study_dir, cells = planned(study, args.scale, list(args.overrides), Path(args.out))
+    rows = study_status(study_dir, cells, stale_after=args.lease_timeout)
+    units = {c.id: get_task(c.config.task).score_name for c in cells}
+    record = study_dir / STUDY_RECORD  # written once, when the study started
+    started = record.stat().st_mtime if record.is_file() else None
+    print(f"{study_dir}{'' if started else '  (not started)'}")
+    print(format_status(rows, units, started))
     return 0

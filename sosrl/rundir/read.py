@@ -21,7 +21,7 @@ from sosrl.experiment import load_config
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import q_net_for_env
 from sosrl.modules.saving import load_networks
-from sosrl.rundir.layout import CONFIG, NETWORKS, SUMMARY
+from sosrl.rundir.layout import CONFIG, EVAL, EVAL_TABLE, NETWORKS, SUMMARY
 from sosrl.trainers.config import ExperimentConfig
 
 
@@ -55,6 +55,19 @@ def read_summary(path: Path) -> dict[str, Any]:
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ArtifactError(path, f"not a sosrl summary ({type(err).__name__})") from None
     return summary
+
+
+def read_eval_table(run_dir: Path) -> list[dict[str, Any]]:
+    """A run's evaluation table (``eval/results.json``: one row per test), checked to be a
+    list of rows; its first row is the greedy test."""
+    table = run_dir / EVAL / f"{EVAL_TABLE}.json"
+    try:
+        rows = json.loads(table.read_text())
+        if not isinstance(rows, list) or not rows or not all(isinstance(r, dict) for r in rows):
+            raise TypeError("not a list of rows")
+    except (OSError, ValueError, TypeError) as err:
+        raise ArtifactError(table, f"not a sosrl evaluation table ({type(err).__name__})") from None
+    return rows
 
 
 def greedy_scores(summary: dict[str, Any]) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,10 +10,9 @@ import numpy as np
 import yaml
 
 from sosrl.config import ConfigError
-from sosrl.errors import ArtifactError
 from sosrl.experiment import load_config
 from sosrl.rundir.layout import CONFIG, EPISODES, EVAL, EVAL_TABLE, SUMMARY
-from sosrl.rundir.read import greedy_scores, read_summary
+from sosrl.rundir.read import greedy_scores, read_eval_table, read_summary
 from sosrl.studies.config import CELL_VALUES, STUDY_RECORD
 
 
@@ -58,13 +56,7 @@ def read_cell(run_dir: Path) -> CellData:
     """One finished cell's config, episodes, greedy scores and evaluation table."""
     cfg = load_config(str(run_dir / CONFIG))
     summary = read_summary(run_dir / SUMMARY)
-    table = run_dir / EVAL / f"{EVAL_TABLE}.json"
-    try:
-        rows = json.loads(table.read_text())
-        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
-            raise TypeError("not a list of rows")
-    except (OSError, ValueError, TypeError) as err:
-        raise ArtifactError(table, f"not a sosrl evaluation table ({type(err).__name__})") from None
+    rows = read_eval_table(run_dir)
     episodes = np.load(run_dir / EPISODES)
     return CellData(
         id=run_dir.name,

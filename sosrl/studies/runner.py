@@ -1,103 +1,132 @@
-"""Running a study: every cell trained and evaluated, resumably, through a small backend.
+"""Running a study: every cell trained and evaluated, resumably, by a backend.
 
 The study directory holds ``study.yaml`` (the study, scale and overrides it was started with),
 ``cells/<cell id>/``, one run directory per cell, and ``packs/<pack id>/`` for the cells that
 train together (their checkpoint, ``pack.yaml`` naming them, the training's throughput log).
 Running a study again skips the cells that are finished (``summary.json`` and
 ``eval/results.json`` present), resumes a training that has a checkpoint, and starts the others;
-every result file is written atomically. The trainings are executed by a :class:`Backend`:
-:class:`LocalBackend` runs them one after the other in this process; a distributed backend only
-has to implement ``run``.
+every result file is written atomically.
+
+The driver (:func:`run_study`) plans the trainings (:mod:`sosrl.studies.units`) and hands them,
+largest first, to a :class:`Backend`, which runs :func:`~sosrl.studies.task.run_unit` for each
+— :class:`LocalBackend` one after the other in this process, the Dask backend
+(:mod:`sosrl.studies.cluster`) on a cluster's workers — and reports each result as it comes.
+A cell that fails does not stop the others: the study ends with :class:`StudyFailed`, naming
+every failed cell and its error.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import time
-from collections.abc import Callable, Sequence
+import traceback
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Protocol
 
 import yaml
 
 from sosrl.config import ConfigError, to_dict
-from sosrl.envs.registry import get_task
 from sosrl.experiment import load_config
-from sosrl.files import write_table, write_text
+from sosrl.files import write_text
 from sosrl.progress import note, progress_bar
-from sosrl.rundir.evaluate import evaluate_run
-from sosrl.rundir.layout import (
-    CHECKPOINT,
-    CONFIG,
-    EVAL,
-    EVAL_TABLE,
-    PACK_RECORD,
-    SUMMARY,
-    read_pack_record,
-    write_config,
-)
-from sosrl.rundir.training import train_runs
+from sosrl.rundir.layout import CHECKPOINT, CONFIG
 from sosrl.studies.config import CELL_VALUES, STUDY_RECORD, Cell, StudyConfig, plan
+from sosrl.studies.lease import STALE_AFTER
+from sosrl.studies.task import ERROR_RECORD, Failure, UnitResult, UnitTask, run_unit
+from sosrl.studies.units import cell_state, plan_trainings, unit_cost, unit_dir
 from sosrl.trainers.config import ExperimentConfig
-from sosrl.trainers.memory import bytes_per_run, runs_that_fit
-from sosrl.trainers.pack import group_into_packs
+from sosrl.trainers.memory import bytes_per_run
 
-Unit = list[Cell]
-"""What one job trains: one cell, or the cells of a pack."""
-UnitJob = Callable[[Unit], None]
+Outcome = UnitResult | Failure
+"""What a task gave: its result, or how it failed."""
 
 
 class Backend(Protocol):
-    """Runs the study's jobs (one per training: a cell, or a pack of cells); how and where is
-    the backend's business."""
+    """Runs a study's tasks and yields each with its outcome as it finishes; how and where is
+    the backend's business. ``slots``: how many tasks it runs at once."""
 
-    def run(self, units: Sequence[Unit], job: UnitJob) -> None: ...
+    slots: int
+    slot_bytes: int | None
+    """The memory of one slot (a worker's limit), or None: this machine's, shared by the
+    slots."""
+
+    def probe(self, study_dir: Path) -> None:
+        """Check, before any training, that the backend can work in ``study_dir``."""
+
+    def run(
+        self, tasks: Sequence[UnitTask], started: Callable[[UnitTask], None]
+    ) -> Iterator[tuple[UnitTask, Outcome]]: ...
 
 
 class LocalBackend:
-    """One training after the other, in this process."""
+    """One task after the other, in this process (with the training's own progress bar)."""
 
-    def run(self, units: Sequence[Unit], job: UnitJob) -> None:
-        for unit in units:
-            job(unit)
+    slots = 1
+    slot_bytes = None
+
+    def probe(self, study_dir: Path) -> None:
+        pass  # this process made the folder
+
+    def run(
+        self, tasks: Sequence[UnitTask], started: Callable[[UnitTask], None]
+    ) -> Iterator[tuple[UnitTask, Outcome]]:
+        for task in tasks:
+            started(task)
+            try:
+                result: Outcome = run_unit(task)
+            except Exception as err:  # the cell's failure, reported; the others go on
+                result = Failure(err, traceback.format_exc())
+            yield task, result
 
 
-def cell_state(run_dir: Path) -> str:
-    """``done``, ``resumable``, ``started`` (a config but no checkpoint) or ``new`` (nothing
-    but the cell's grid values)."""
-    if (run_dir / SUMMARY).is_file() and (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
-        return "done"
-    if (run_dir / CHECKPOINT).is_file() and (run_dir / CONFIG).is_file():
-        return "resumable"
-    if (run_dir / CONFIG).is_file():
-        return "started"
-    return "new"
+class StudyFailed(Exception):
+    """Some cells of a study failed; the others are done. ``failures``: each failed unit's
+    cell ids and its error."""
+
+    def __init__(self, study_dir: Path, failures: list[tuple[str, Failure]], total: int):
+        self.study_dir = study_dir
+        self.failures = failures
+        lines = [f"{len(failures)} of {total} trainings failed in {study_dir}:"]
+        lines += [f"  {name}: {_one_line(f.error)}" for name, f in failures]
+        lines.append(f"tracebacks: cells/<cell>/{ERROR_RECORD}")
+        lines.append("fix the cause and run the same command again: finished cells are kept")
+        super().__init__("\n".join(lines))
+
+
+def planned(
+    study: StudyConfig, scale: str, overrides: list[str], out: Path
+) -> tuple[Path, list[Cell]]:
+    """The study directory and its cells, placed in it, checked against the study the
+    directory was started with (if it was); nothing is written."""
+    study_dir = out / f"{study.name}-{scale}"
+    cells = [_placed(c, study_dir) for c in plan(study, scale, overrides)]
+    marker = study_dir / STUDY_RECORD
+    if marker.is_file() and yaml.safe_load(marker.read_text()) != _record(study, scale, overrides):
+        other = "holds a different study (or scale, or overrides); choose --out"
+        raise ConfigError("study", str(study_dir), other)
+    for cell in cells:  # a cell directory must hold this cell's config, or nothing
+        cfg_file = study_dir / "cells" / cell.id / CONFIG
+        if cfg_file.is_file() and _unplaced(load_config(str(cfg_file))) != _unplaced(cell.config):
+            raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
+    return study_dir, cells
+
+
+def _record(study: StudyConfig, scale: str, overrides: list[str]) -> dict:
+    return {"study": to_dict(study), "scale": scale, "overrides": list(overrides)}
 
 
 def prepare(
     study: StudyConfig, scale: str, overrides: list[str], out: Path
 ) -> tuple[Path, list[Cell]]:
     """Plan the cells and create (or check) the study directory, before any training."""
-    study_dir = out / f"{study.name}-{scale}"
-    cells = [_placed(c, study_dir) for c in plan(study, scale, overrides)]
-    record = {"study": to_dict(study), "scale": scale, "overrides": list(overrides)}
+    study_dir, cells = planned(study, scale, overrides, out)
     marker = study_dir / STUDY_RECORD
-    if marker.is_file():
-        if yaml.safe_load(marker.read_text()) != record:
-            raise ConfigError(
-                "study",
-                str(study_dir),
-                "holds a different study (or scale, or overrides); choose --out",
-            )
-    else:
+    if not marker.is_file():
         study_dir.mkdir(parents=True, exist_ok=True)
-        write_text(marker, yaml.safe_dump(record, sort_keys=False))
-    for cell in cells:  # a cell directory must hold this cell's config, or nothing
+        write_text(marker, yaml.safe_dump(_record(study, scale, overrides), sort_keys=False))
+    for cell in cells:
         cell_dir = study_dir / "cells" / cell.id
-        cfg_file = cell_dir / CONFIG
-        if cfg_file.is_file() and _unplaced(load_config(str(cfg_file))) != _unplaced(cell.config):
-            raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
         if not (cell_dir / CELL_VALUES).is_file():  # the grid values, for the report
             cell_dir.mkdir(parents=True, exist_ok=True)
             write_text(cell_dir / CELL_VALUES, yaml.safe_dump(cell.values, sort_keys=False))
@@ -113,145 +142,119 @@ def run_study(
     progress: bool = True,
     pack: bool = True,
     pack_max: int | None = None,
+    threads: int = 1,
+    stale_after: float = STALE_AFTER,
 ) -> Path:
-    """Train and evaluate every cell not yet done; returns the study directory.
+    """Train and evaluate every cell not yet done; returns the study directory, or raises
+    :class:`StudyFailed` when some cells failed (after all the others are done).
 
     With ``pack`` (the default), cells that differ only in values that may differ between
     worlds (reward parameters, time limit, seed) train together, up to ``pack_max`` runs a
-    training (default: what fits in half the memory available); each cell's run directory
-    is written as if it had trained alone, with bit-identical results (CPU).
+    training (default: what fits in half the memory available, shared by the backend's
+    slots); each cell's run directory is written as if it had trained alone, with
+    bit-identical results (CPU). ``threads``: torch threads of each training;
+    ``stale_after``: seconds without a heartbeat after which a cell's lease is taken over.
     """
+    backend = backend or LocalBackend()
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
-    units, split = _packs(study_dir, cells, pack, pack_max)
-    started = time.perf_counter()
-    done_before = sum(cell_state(study_dir / "cells" / c.id) == "done" for c in cells)
+    backend.probe(study_dir)
+    slots = backend.slots
+    units, split = plan_trainings(study_dir, cells, pack, pack_max, slots, backend.slot_bytes)
+    local = isinstance(backend, LocalBackend)
+    tasks = [
+        UnitTask(str(study_dir), tuple(u), spec, threads, stale_after, progress and local)
+        for u in units
+        if any(cell_state(study_dir / "cells" / c.id) != "done" for c in u)
+    ]
+    done_before = len(cells) - sum(len(t.cells) for t in tasks)
     bar = progress_bar(len(cells), "cells", "cell", enabled=progress, initial=done_before)
-    finished = [done_before]  # cells done so far (a silent bar does not count)
     if progress and len(units) < len(cells):
         sizes = ", ".join(str(sum(c.config.train.runs for c in u)) for u in units)
         trainings = "1 training" if len(units) == 1 else f"{len(units)} trainings"
         note(bar, f"{len(cells)} cells in {trainings} of {sizes} runs (packed)")
     if progress and split:
         note(bar, split)
+    if progress and not local and tasks:
+        note(bar, f"{len(tasks)} trainings on {slots} workers, largest first")
+    for task in tasks if progress and backend.slot_bytes else ():
+        need = sum(bytes_per_run(c.config) * c.config.train.runs for c in task.cells)
+        if need > 0.9 * backend.slot_bytes:
+            note(
+                bar,
+                f"warning: {task.name} needs about {need / 2**30:.1f} GiB, near or over a "
+                f"worker's {backend.slot_bytes / 2**30:.1f} GiB: Dask may stop it (give the "
+                "workers more memory, or fewer runs a cell)",
+            )
+    clock = _Clock(sum(unit_cost(t.cells) for t in tasks))
+    finished = [done_before]
 
-    def job(unit: list[Cell]) -> None:
-        dirs = [study_dir / "cells" / c.id for c in unit]
-        states = [cell_state(d) for d in dirs]
-        if all(s == "done" for s in states):
-            return
-        pack_dir = dirs[0] if len(unit) == 1 else study_dir / "packs" / pack_id(unit)
-        resume = (pack_dir / CHECKPOINT).is_file() and all((d / CONFIG).is_file() for d in dirs)
+    def started(task: UnitTask) -> None:
         if progress:
-            tc, at = unit[0].config.train, f"[{finished[0] + 1}/{len(cells)}]"
-            names = ", ".join(c.id for c in unit)
-            state = "resumable" if resume else states[0]
-            runs = sum(c.config.train.runs for c in unit)
-            note(bar, f"{at} {names}: {state} ({runs} runs, {tc.episodes} episodes)")
-        for cell, run_dir, state in zip(unit, dirs, states, strict=True):
-            if state == "new":  # the folder holds only the cell's grid values so far
-                write_config(cell.config, run_dir)
-        if not all((d / SUMMARY).is_file() for d in dirs):
-            if len(unit) > 1:
-                pack_dir.mkdir(parents=True, exist_ok=True)
-                runs = [f"../../cells/{c.id}" for c in unit]
-                write_text(pack_dir / PACK_RECORD, yaml.safe_dump({"runs": runs}))
-            members = [(c.config, d) for c, d in zip(unit, dirs, strict=True)]
-            train_runs(members, pack_dir, resume=resume, progress=progress)
-        for cell, run_dir in zip(unit, dirs, strict=True):
-            if (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
-                continue
-            rows = evaluate_run(run_dir, spec)
-            (run_dir / EVAL).mkdir(exist_ok=True)
-            write_table(rows, run_dir / EVAL / EVAL_TABLE)
-            finished[0] += 1
-            bar.update(1)
-            if progress:
-                unit_name = get_task(cell.config.task).score_name
-                elapsed = time.perf_counter() - started
-                score = f"{rows[0]['score_mean']:.1f} {unit_name}"
-                note(bar, f"    {cell.id}: greedy {score}  ({elapsed:,.0f} s so far)")
+            tc, at = task.cells[0].config.train, f"[{finished[0] + 1}/{len(cells)}]"
+            resume = (unit_dir(study_dir, task.cells) / CHECKPOINT).is_file()
+            state = "resumable" if resume else cell_state(study_dir / "cells" / task.cells[0].id)
+            runs = sum(c.config.train.runs for c in task.cells)
+            note(bar, f"{at} {task.name}: {state} ({runs} runs, {tc.episodes} episodes)")
 
+    failures: list[tuple[str, Failure]] = []
     with bar:
-        (backend or LocalBackend()).run(units, job)
+        for task, outcome in backend.run(tasks, started):
+            clock.add(unit_cost(task.cells))
+            if isinstance(outcome, Failure):
+                failures.append((task.name, outcome))
+                for cell in task.cells:  # kept until the cell is done
+                    write_text(study_dir / "cells" / cell.id / ERROR_RECORD, outcome.traceback)
+                if progress:
+                    note(bar, f"    {task.name}: FAILED, {_one_line(outcome.error)}")
+                continue
+            for name in outcome.lost:
+                note(
+                    bar,
+                    f"warning: {name}'s lease was taken over while it trained (a stall "
+                    "longer than --lease-timeout): its work was done twice, same results",
+                )
+            for cell in outcome.cells:
+                finished[0] += 1
+                bar.update(1)
+                if progress:
+                    where = "" if local else f" on {outcome.host}:{outcome.pid}"
+                    score = f"greedy {cell.score:.1f} {cell.unit}"
+                    if not cell.worked:  # a second driver, or a task re-queued meanwhile
+                        score = f"done by another task, {score}"
+                    note(bar, f"    {cell.id}: {score}{where}  ({clock})")
+    if failures:
+        raise StudyFailed(study_dir, failures, len(tasks))
+    undone = [c.id for c in cells if cell_state(study_dir / "cells" / c.id) != "done"]
+    if undone:  # never so by design; said rather than reported as a finished study
+        raise StudyFailed(study_dir, [(", ".join(undone), _NOT_DONE)], len(tasks))
     return study_dir
 
 
-def _packs(
-    study_dir: Path, cells: list[Cell], pack: bool, pack_max: int | None
-) -> tuple[list[list[Cell]], str | None]:
-    """The trainings of a study: each cell alone, or the cells that can share a training
-    packed, at most ``pack_max`` runs each (default: what fits in half the memory); and a
-    message when memory split cells that could have shared one training.
-
-    A study run again keeps the packs it started (``packs/*/pack.yaml``), whatever memory
-    says now, so that an interrupted pack resumes from its checkpoint; a cell whose training is
-    done (``summary.json``) joins no pack: only its evaluation is left to do.
-    """
-    by_id = {c.id: c for c in cells}
-    units: list[list[Cell]] = []
-    left = []
-    started = _started_packs(study_dir, by_id) if pack else {}
-    for cell in cells:
-        if (study_dir / "cells" / cell.id / SUMMARY).is_file():
-            units.append([cell])
-        elif cell.id in started:
-            unit = started[cell.id]
-            if unit[0].id == cell.id:  # the pack once, at its first cell
-                units.append(unit)
-        else:
-            left.append(cell)
-    fresh, message = _fresh_packs(left, pack, pack_max)
-    return units + fresh, message
+_NOT_DONE = Failure(RuntimeError("left unfinished by every task; run the study again"), "")
 
 
-def _started_packs(study_dir: Path, by_id: dict[str, Cell]) -> dict[str, list[Cell]]:
-    """The packs a study has started (each with its checkpoint), by each member cell's id,
-    where all their cells are still to train."""
-    started: dict[str, list[Cell]] = {}
-    for record in sorted((study_dir / "packs").glob(f"*/{PACK_RECORD}")):
-        if not (record.parent / CHECKPOINT).is_file():
-            continue
-        ids = [d.name for d in read_pack_record(record.parent)]
-        if not all(i in by_id for i in ids):
-            continue  # a pack of another grid: not this study's to resume
-        if any((study_dir / "cells" / i / SUMMARY).is_file() for i in ids):
-            continue
-        unit = [by_id[i] for i in ids]
-        for i in ids:
-            started[i] = unit
-    return started
+def _one_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0] if text else ''}"
 
 
-def _fresh_packs(
-    cells: list[Cell], pack: bool, pack_max: int | None
-) -> tuple[list[list[Cell]], str | None]:
-    """``cells`` grouped into trainings anew (see :func:`_packs`)."""
-    if not cells:
-        return [], None
-    if not pack:
-        return [[c] for c in cells], None
-    configs = [c.config for c in cells]
-    by_memory = pack_max is None
-    if by_memory:
-        pack_max = min(runs_that_fit(cfg) for cfg in configs)
-    groups = group_into_packs(configs, pack_max)
-    whole = group_into_packs(configs, sum(cfg.train.runs for cfg in configs))
-    message = None
-    if by_memory and len(groups) > len(whole):
-        gib = bytes_per_run(configs[0]) * max(sum(configs[i].train.runs for i in g) for g in whole)
-        message = (
-            f"packing: split into {len(groups)} trainings of at most {pack_max} runs, to fit "
-            f"in half the memory available (together they would need about {gib / 2**30:.1f} GiB)"
-        )
-    return [[cells[i] for i in group] for group in groups], message
+class _Clock:
+    """The study's elapsed time, and the time left estimated from the work done so far."""
 
+    def __init__(self, total_cost: int):
+        self.start = time.perf_counter()
+        self.total, self.done = max(total_cost, 1), 0
 
-def pack_id(unit: Sequence[Cell]) -> str:
-    """A pack directory's name: a short hash of its cells' ids (the same cells, the same
-    name, whatever the order of training)."""
-    digest = hashlib.sha1("\n".join(c.id for c in unit).encode("utf-8")).hexdigest()
-    return f"pack-{digest[:12]}"
+    def add(self, cost: int) -> None:
+        self.done += cost
+
+    def __str__(self) -> str:
+        elapsed = time.perf_counter() - self.start
+        if self.done >= self.total:
+            return f"{elapsed:,.0f} s in all"
+        left = elapsed * (self.total - self.done) / max(self.done, 1)
+        return f"{elapsed:,.0f} s so far, about {left:,.0f} s left"
 
 
 def _unplaced(cfg: ExperimentConfig) -> ExperimentConfig:

@@ -1,0 +1,263 @@
+"""A cell's lease: one training of a cell at a time, however many drivers and workers.
+
+A task that trains a cell first takes the cell's lease, ``cell.lock`` in its run directory: a
+small YAML file naming the holder (host, pid, the process's start) with a random token, the
+time it was taken and the holder's staleness timeout. While the holder trains, a thread of its
+process touches the file (its modification time) every quarter of that timeout: the heartbeat.
+The file itself is never rewritten, so a reader never sees half of it. A second task for the
+same cell (a task re-queued while a slow worker still trains it, or a second driver started on
+the same study) finds the lease fresh. It waits until the lease is released, and then finds the
+cell done, or until the lease goes stale.
+
+A lease is **stale** when its holder is gone:
+- on the waiter's own host, no process of that pid and start exists;
+- on any host, the waiter has seen the file unchanged (the same token, modification time and
+  size) for the longer of the two timeouts, the holder's and the waiter's. This is measured on
+  the waiter's monotonic clock, so clocks that disagree between hosts do not matter.
+
+A stale lease is taken over under a short take-over lock (``cell.lock.takeover``, created whole
+under a name that must not exist: :func:`sosrl.files.create_new`). Under that lock, the waiter
+checks that the lease is still exactly the file it judged stale, removes it, and creates its
+own. So of several waiters one takes over, and a fresh lease is never removed.
+
+A holder that stalls for longer than the timeout (a hung or cut-off host) and then comes back
+finds its lease taken over (:attr:`Lease.lost`). It cannot be stopped from outside, and its
+training writes the same results (deterministic on CPU, atomic files). The task reports it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import yaml
+
+from sosrl.files import create_new
+
+LEASE = "cell.lock"
+"""In a cell's run directory while a task trains it."""
+STALE_AFTER = 120.0
+"""Seconds without a heartbeat after which a lease counts as abandoned (the default)."""
+
+
+@dataclass(frozen=True)
+class Holder:
+    """What a lease file says: who holds it, since when, and after how long it counts as
+    abandoned."""
+
+    host: str
+    pid: int
+    proc_start: str
+    """The process's start (``/proc/<pid>/stat``, Linux): a pid reused by another process
+    does not pass for the holder."""
+    token: str
+    start: float
+    """When the lease was taken (the holder's ``time.time()``)."""
+    stale_after: float
+    """The holder's timeout: waiters wait at least this long for a heartbeat."""
+
+    def text(self) -> str:
+        return yaml.safe_dump(asdict(self), sort_keys=False)
+
+
+def read_holder(folder: str | Path) -> Holder | None:
+    """The lease in ``folder``, or None when there is none (or it is not a lease file)."""
+    return read_holder_at(Path(folder) / LEASE)
+
+
+def read_holder_at(path: Path) -> Holder | None:
+    """A lease file under any name."""
+    try:
+        return Holder(**yaml.safe_load(path.read_text(encoding="utf-8")))
+    except (OSError, yaml.YAMLError, TypeError, ValueError):
+        return None
+
+
+def _seen(path: Path) -> tuple | None:
+    """What a waiter sees of a lease file: its content and its heartbeat (modification time),
+    or None when there is no file."""
+    try:
+        stat = path.stat()
+        text = path.read_bytes()
+    except OSError:
+        return None
+    return text, stat.st_mtime_ns, stat.st_size
+
+
+def _proc_start(pid: int) -> str:
+    """A process's start time in clock ticks since boot, '' where there is no /proc."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat.rsplit(")", 1)[1].split()[19]  # field 22; the name in () may hold spaces
+
+
+def holder_alive(holder: Holder) -> bool | None:
+    """Whether the holder's process runs: True/False on its own host, None elsewhere (then
+    only the heartbeat tells)."""
+    if holder.host != socket.gethostname():
+        return None
+    try:
+        state = Path(f"/proc/{holder.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:  # no such process (or no /proc: ask the kernel)
+        if Path("/proc/self/stat").exists():
+            return False
+        try:
+            os.kill(holder.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+    if state == "Z":  # killed, not yet reaped by its parent
+        return False
+    return not holder.proc_start or _proc_start(holder.pid) == holder.proc_start
+
+
+def check_timeout(stale_after: float) -> float:
+    """``stale_after`` as a float, checked to be a finite number of seconds > 0."""
+    value = float(stale_after)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"a lease timeout must be a finite number of seconds > 0 (got {value})")
+    return value
+
+
+class Lease:
+    """The lease of one cell (``folder/cell.lock``), taken by :meth:`acquire` (waiting while
+    another holder's lease is fresh) and kept fresh by a heartbeat thread until
+    :meth:`release`. Use it as a context manager."""
+
+    def __init__(self, folder: str | Path, *, stale_after: float = STALE_AFTER, poll: float = 1.0):
+        self.path = Path(folder) / LEASE
+        self.stale_after = check_timeout(stale_after)
+        self.poll = float(poll)
+        self.token = uuid.uuid4().hex
+        self.lost = False
+        """Set when the heartbeat found the lease gone or another's: it was taken over."""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- taking it ----------------------------------------------------------------------------
+    def try_acquire(self, seen: dict | None = None) -> bool:
+        """Take the lease if it is free or stale, without waiting. ``seen`` (what this waiter
+        saw of the lease file → when it first saw it) carries the observations of earlier
+        tries."""
+        seen = {} if seen is None else seen
+        if not self._create():
+            current = read_holder(self.path.parent)
+            # Ours after all: the create went through though the file system said otherwise
+            # (NFS can); else another's, to wait for or to take over when stale.
+            if current is None or current.token != self.token:
+                if not (self._stale_now(current, seen) and self._take_over(seen)):
+                    return False
+        self._thread = threading.Thread(target=self._beat, name=f"lease {self.path}", daemon=True)
+        self._thread.start()
+        return True
+
+    def _create(self) -> bool:
+        """Create this lease's file, whole, if there is none; whether it did."""
+        pid = os.getpid()
+        me = Holder(
+            socket.gethostname(), pid, _proc_start(pid), self.token, time.time(), self.stale_after
+        )
+        try:
+            create_new(self.path, me.text())
+        except FileExistsError:
+            return False
+        return True
+
+    def acquire(self, timeout: float | None = None) -> bool:
+        """Take the lease, waiting while another holder's is fresh; False after ``timeout``
+        seconds without it (None: wait as long as it takes)."""
+        seen: dict = {}
+        until = None if timeout is None else time.monotonic() + timeout
+        while not self.try_acquire(seen):
+            if until is not None and time.monotonic() >= until:
+                return False
+            time.sleep(self.poll)
+        return True
+
+    def _stale_now(self, holder: Holder | None, seen: dict) -> bool:
+        """Whether the lease file, as it is now, is stale (see the module docstring); what was
+        judged is kept in ``seen["judged"]`` for :meth:`_take_over`. A file that cannot be
+        read as a lease (cut short by a crash) goes stale like a silent one."""
+        observed = _seen(self.path)
+        if observed is None:
+            return False  # gone meanwhile: the next try creates it
+        seen.setdefault(observed, time.monotonic())
+        seen["judged"] = observed
+        if holder is not None and holder_alive(holder) is False:
+            return True
+        wait = max(self.stale_after, holder.stale_after if holder else 0.0)
+        return time.monotonic() - seen[observed] > wait
+
+    def _take_over(self, seen: dict) -> bool:
+        """Replace the lease judged stale by this one, under the take-over lock; False when
+        another waiter holds that lock, or the lease changed since it was judged."""
+        guard = self.path.with_name(f"{LEASE}.takeover")
+        try:
+            create_new(guard, self.token)
+        except FileExistsError:
+            self._clear_stale_guard(guard, seen)
+            return False
+        try:
+            if _seen(self.path) != seen.get("judged"):
+                return False  # it beat, or another took over meanwhile
+            self.path.unlink(missing_ok=True)
+            return self._create()  # False: a task that found no lease at all came first
+        finally:
+            guard.unlink(missing_ok=True)
+
+    def _clear_stale_guard(self, guard: Path, seen: dict) -> None:
+        """A take-over lock left by a waiter that died within its few lines is removed once it
+        has stood unchanged for the timeout."""
+        observed = _seen(guard)
+        if observed is None:
+            return
+        key = ("guard", observed)
+        first = seen.setdefault(key, time.monotonic())
+        if time.monotonic() - first > self.stale_after:
+            aside = guard.with_name(f".{guard.name}.{self.token}")
+            try:
+                os.rename(guard, aside)
+            except OSError:
+                return
+            aside.unlink(missing_ok=True)
+
+    # -- holding it ---------------------------------------------------------------------------
+    def _beat(self) -> None:
+        every = self.stale_after / 4
+        while not self._stop.wait(every):
+            current = read_holder(self.path.parent)
+            if current is None or current.token != self.token:
+                self.lost = True  # taken over: never touch the new holder's lease
+                return
+            try:
+                os.utime(self.path)  # the heartbeat: the file's time, not its content
+            except OSError:
+                self.lost = True
+                return
+
+    def release(self) -> None:
+        """Stop the heartbeat and remove the lease, if it is still this one's."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        current = read_holder(self.path.parent)
+        if current is not None and current.token == self.token:
+            self.path.unlink(missing_ok=True)
+
+    def __enter__(self) -> Lease:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

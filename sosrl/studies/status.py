@@ -1,0 +1,146 @@
+"""``sosrl study STUDY --status``: where a study stands, read from its directory alone.
+
+Every cell's state — ``done``, ``running on host:pid`` (a fresh lease), ``resumable`` (a
+checkpoint, nobody on it), ``started`` or ``new`` — its episodes done out of its budget (the
+slowest run's, from the checkpoint of the training it belongs to), and its greedy score when
+done; then the study's training time so far and an estimate of the time left, from the time
+its finished cells took per unit of work (:func:`~sosrl.studies.units.cell_cost`). Nothing is
+written and nothing is trained.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from sosrl.errors import ArtifactError
+from sosrl.experiment import load_config
+from sosrl.rundir.layout import CHECKPOINT, CONFIG, PACK_RECORD, read_pack_record
+from sosrl.studies.config import Cell
+from sosrl.studies.lease import LEASE, STALE_AFTER, holder_alive, read_holder
+from sosrl.studies.task import greedy_score, task_seconds
+from sosrl.studies.units import cell_cost, cell_state
+from sosrl.trainers.checkpoint import read_checkpoint
+
+
+def study_status(
+    study_dir: Path, cells: list[Cell], stale_after: float = STALE_AFTER
+) -> list[dict[str, Any]]:
+    """One row per cell: ``cell``, ``state``, ``episodes`` (done), ``budget``, ``score``
+    (None until done), ``seconds`` (its tasks' training time so far; 0 before any task
+    recorded one) and ``cost``."""
+    homes = _training_homes(study_dir)
+    rows = []
+    for cell in cells:
+        run_dir = study_dir / "cells" / cell.id
+        state = cell_state(run_dir)
+        budget = cell.config.train.episodes
+        holder = read_holder(run_dir)
+        if state != "done" and holder is not None:
+            alive = holder_alive(holder)
+            wait = max(stale_after, holder.stale_after)
+            fresh = alive is True or (alive is None and _beat_age(run_dir) < wait)
+            if fresh:
+                state = f"running on {holder.host}:{holder.pid}"
+        if state == "done":
+            episodes, score = budget, greedy_score(run_dir)
+        else:
+            episodes, score = _episodes_done(cell, run_dir, homes), None
+        rows.append(
+            {
+                "cell": cell.id,
+                "state": state,
+                "episodes": episodes,
+                "budget": budget,
+                "score": score,
+                "seconds": task_seconds(run_dir),
+                "cost": cell_cost(cell),
+            }
+        )
+    return rows
+
+
+def format_status(
+    rows: list[dict[str, Any]], units: dict[str, str], started: float | None = None
+) -> str:
+    """The rows as a table, a line of counts and a line of times (``units``: score unit by
+    cell; ``started``: when the study was started, a ``time.time()``)."""
+    width = max(len("cell"), *(len(r["cell"]) for r in rows))
+    state_width = max(len("state"), *(len(r["state"]) for r in rows))
+    lines = [f"{'cell':<{width}}  {'state':<{state_width}}  {'episodes':>13}  greedy"]
+    for r in rows:
+        score = "" if r["score"] is None else f"{r['score']:.1f} {units[r['cell']]}"
+        done = f"{r['episodes']}/{r['budget']}"
+        lines.append(f"{r['cell']:<{width}}  {r['state']:<{state_width}}  {done:>13}  {score}")
+    counts: dict[str, int] = {}
+    for r in rows:
+        key = "running" if r["state"].startswith("running") else r["state"]
+        counts[key] = counts.get(key, 0) + 1
+    order = ("done", "running", "resumable", "started", "new")
+    summary = ", ".join(f"{counts[k]} {k}" for k in order if k in counts)
+    lines.append(f"{len(rows)} cells: {summary}")
+    lines.append(_times(rows))
+    if started is not None:
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(started))
+        lines.append(f"started {stamp}, {time.time() - started:,.0f} s ago")
+    return "\n".join(lines)
+
+
+def _times(rows: list[dict[str, Any]]) -> str:
+    spent = sum(r["seconds"] or 0.0 for r in rows)
+    done = [r for r in rows if r["state"] == "done" and r["seconds"]]
+    left_cost = sum(r["cost"] * (1 - r["episodes"] / r["budget"]) for r in rows)
+    text = f"training so far: {spent:,.0f} s"
+    if left_cost == 0:
+        return text + "; nothing left to train"
+    if not done:
+        return text + "; time left: unknown until a cell is done"
+    per_cost = sum(r["seconds"] for r in done) / sum(r["cost"] for r in done)
+    left = per_cost * left_cost
+    return text + f"; about {left:,.0f} s of training left (divide by the trainings at once)"
+
+
+def _beat_age(run_dir: Path) -> float:
+    """Seconds since the lease's last heartbeat, by this host's clock (a display only: the
+    leases themselves never compare clocks)."""
+    try:
+        return time.time() - (run_dir / LEASE).stat().st_mtime
+    except OSError:
+        return float("inf")
+
+
+def _training_homes(study_dir: Path) -> dict[str, Path]:
+    """The pack directory of each cell that trains in a pack, by cell id."""
+    homes: dict[str, Path] = {}
+    for record in sorted((study_dir / "packs").glob(f"*/{PACK_RECORD}")):
+        try:
+            members = read_pack_record(record.parent)
+        except ArtifactError:
+            continue
+        for run_dir in members:
+            homes[run_dir.name] = record.parent
+    return homes
+
+
+def _episodes_done(cell: Cell, run_dir: Path, homes: dict[str, Path]) -> int:
+    """The slowest run's episodes in the checkpoint of the cell's training (0 without one)."""
+    home = homes.get(cell.id, run_dir)
+    if not (home / CHECKPOINT).is_file():
+        return 0
+    try:
+        counts = read_checkpoint(home / CHECKPOINT, mmap=True)["log"]["count"]
+    except (ArtifactError, KeyError, TypeError):
+        return 0
+    start = 0
+    if home != run_dir:  # the cell's runs in the pack: after those of the cells before it
+        for member in read_pack_record(home):
+            if member.name == cell.id:
+                break
+            start += _runs_of(member)
+    runs = cell.config.train.runs
+    return int(counts[start : start + runs].min()) if runs else 0
+
+
+def _runs_of(run_dir: Path) -> int:
+    return load_config(str(run_dir / CONFIG)).train.runs

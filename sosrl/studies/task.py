@@ -1,0 +1,181 @@
+"""One task of a study: train a unit (a cell, or a pack of cells) and evaluate its cells.
+
+:func:`run_unit` is what a backend executes, in the driver's process or on a cluster's worker;
+it takes and returns plain data (:class:`UnitTask`, :class:`UnitResult`), so that it can be
+sent to another process. It holds every cell's lease (:mod:`sosrl.studies.lease`) while it
+works: of two tasks for the same cell — a task re-queued while a slow worker still trains it,
+two drivers on one study — the second waits, and then finds the cell done. A task whose cell
+has a checkpoint resumes from it (a worker killed mid-cell loses only what came after its last
+checkpoint), and every result file is written atomically.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import yaml
+
+from sosrl.envs.registry import get_task
+from sosrl.errors import InputError
+from sosrl.files import write_table, write_text
+from sosrl.rundir.evaluate import EvalConfig, evaluate_run
+from sosrl.rundir.layout import (
+    CHECKPOINT,
+    CONFIG,
+    EVAL,
+    EVAL_TABLE,
+    PACK_RECORD,
+    SUMMARY,
+    write_config,
+)
+from sosrl.rundir.read import read_eval_table
+from sosrl.rundir.training import train_runs
+from sosrl.studies.config import STUDY_RECORD, Cell
+from sosrl.studies.lease import STALE_AFTER, Lease
+from sosrl.studies.units import cell_cost, cell_state, unit_dir
+
+TASK_RECORD = "task.yaml"
+"""In a cell's run directory: where and in how many seconds its last task worked on it."""
+ERROR_RECORD = "error.txt"
+"""In a cell's run directory: the traceback of its last failed task (gone once it is done)."""
+
+
+@dataclass(frozen=True)
+class UnitTask:
+    """Everything a worker needs to train and evaluate one unit."""
+
+    study_dir: str
+    cells: tuple[Cell, ...]
+    eval: EvalConfig
+    threads: int = 1
+    """Torch threads of the training (``--threads``)."""
+    stale_after: float = STALE_AFTER
+    """Seconds without a heartbeat after which another task's lease is taken over."""
+    progress: bool = False
+    """Training progress bars (only where the task runs in the driver, at a terminal)."""
+
+    @property
+    def name(self) -> str:
+        return ", ".join(c.id for c in self.cells)
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """A cell as its task left it: its greedy score, and whether this task did any of it."""
+
+    id: str
+    score: float
+    unit: str
+    """The score's unit (``%`` of successes, or ``R_goal``)."""
+    worked: bool
+    """False when another task had finished the cell already."""
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    cells: tuple[CellResult, ...]
+    host: str
+    pid: int
+    seconds: float
+    resumed: bool
+    """Whether the training went on from a checkpoint."""
+    lost: tuple[str, ...] = ()
+    """Cells whose lease another task took over meanwhile (this host stalled for longer than
+    the lease timeout): their work was done twice, with the same results."""
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A task that raised: its exception and the traceback where it was raised (on a worker,
+    perhaps)."""
+
+    error: BaseException
+    traceback: str
+
+
+def run_unit(task: UnitTask) -> UnitResult:
+    """Train ``task``'s unit (resuming from its checkpoint when there is one) and evaluate its
+    cells, skipping what is done already; every cell's lease is held meanwhile."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # a worker has no display
+    torch.set_num_threads(task.threads)
+    study_dir = Path(task.study_dir)
+    if not (study_dir / STUDY_RECORD).is_file():  # a worker that joined after the probe
+        raise InputError(
+            f"{socket.gethostname()} does not see the study directory {study_dir}: it must lie "
+            "on a file system that the driver and every worker share"
+        )
+    dirs = [study_dir / "cells" / c.id for c in task.cells]
+    with ExitStack() as held:
+        # Leases in the order of the cells' ids, by every task alike: no two tasks can each
+        # hold a lease the other waits for.
+        leases = []
+        for run_dir in sorted(dirs):
+            run_dir.mkdir(parents=True, exist_ok=True)
+            leases.append(held.enter_context(Lease(run_dir, stale_after=task.stale_after)))
+        started = time.perf_counter()  # the work, not the wait for a lease
+        worked = [cell_state(d) != "done" for d in dirs]
+        todo = [c for c, d in zip(task.cells, dirs, strict=True) if not (d / SUMMARY).is_file()]
+        resumed = _train(study_dir, todo, task.progress) if todo else False
+        for run_dir in dirs:
+            if not (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
+                rows = evaluate_run(run_dir, task.eval)
+                (run_dir / EVAL).mkdir(exist_ok=True)
+                write_table(rows, run_dir / EVAL / EVAL_TABLE)
+        lost = [lease.path.parent.name for lease in leases if lease.lost]
+    cells = tuple(
+        CellResult(c.id, greedy_score(d), get_task(c.config.task).score_name, w)
+        for c, d, w in zip(task.cells, dirs, worked, strict=True)
+    )
+    for run_dir in dirs:
+        (run_dir / ERROR_RECORD).unlink(missing_ok=True)
+    seconds = time.perf_counter() - started
+    result = UnitResult(cells, socket.gethostname(), os.getpid(), seconds, resumed, tuple(lost))
+    if any(worked):
+        total = sum(cell_cost(c) for c, w in zip(task.cells, worked, strict=True) if w)
+        for cell, run_dir, w in zip(task.cells, dirs, worked, strict=True):
+            if w:  # a pack's time, shared by its cells in proportion to their work
+                share = seconds * cell_cost(cell) / max(total, 1)
+                record = {"host": result.host, "pid": result.pid, "seconds": round(share, 3)}
+                write_text(run_dir / TASK_RECORD, yaml.safe_dump({**record, "resumed": resumed}))
+    return result
+
+
+def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
+    """Train ``cells`` as one unit into their run directories; True when it resumed.
+
+    The cells are those of the task still without a result: all of them, unless another task
+    grouped the study otherwise and trained some of them meanwhile (then the rest train as a
+    pack of their own, with the same results: packing changes no cell's numbers).
+    """
+    dirs = [study_dir / "cells" / c.id for c in cells]
+    home = unit_dir(study_dir, cells)
+    resume = (home / CHECKPOINT).is_file() and all((d / CONFIG).is_file() for d in dirs)
+    for cell, run_dir in zip(cells, dirs, strict=True):
+        if not (run_dir / CONFIG).is_file():  # the folder holds only the cell's grid values
+            write_config(cell.config, run_dir)
+    if len(cells) > 1:
+        home.mkdir(parents=True, exist_ok=True)
+        runs = [f"../../cells/{c.id}" for c in cells]
+        write_text(home / PACK_RECORD, yaml.safe_dump({"runs": runs}))
+    members = [(c.config, d) for c, d in zip(cells, dirs, strict=True)]
+    train_runs(members, home, resume=resume, progress=progress)
+    return resume
+
+
+def task_seconds(run_dir: Path) -> float:
+    """The seconds of training a finished cell took (``task.yaml``; 0 without)."""
+    try:
+        return float(yaml.safe_load((run_dir / TASK_RECORD).read_text())["seconds"])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return 0.0
+
+
+def greedy_score(run_dir: Path) -> float:
+    """A finished cell's greedy score, from its evaluation table's first row."""
+    return float(read_eval_table(run_dir)[0]["score_mean"])

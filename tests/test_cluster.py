@@ -1,0 +1,342 @@
+"""Studies on a Dask cluster, and the leases that keep a cell to one training: a local cluster
+gives what no cluster gives, a killed worker's cell resumes, two drivers train each cell once,
+stale leases are taken over and fresh ones respected, the probe refuses a folder the workers
+cannot see. Every address is 127.0.0.1; every cluster is closed by its test."""
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from helpers import EASY_STUDY_LAYOUT
+
+from sosrl.cli import main
+from sosrl.files import write_text
+from sosrl.studies.lease import LEASE, Holder, Lease, read_holder
+
+pytest.importorskip("distributed")  # in the dev extra: CI always runs these
+
+STUDY = {
+    "name": "cl",
+    "base": "box_pushing",
+    "grid": {"n_agents": [2, 3]},
+    "overrides": {
+        **EASY_STUDY_LAYOUT,
+        "train.eps_steps": 1000,
+        "train.runs": 2,
+        "train.episodes": 16,
+        "train.log_every": 4,
+    },
+    "eval": {"noise": [0.1], "team_sizes": [2], "sets": 2, "episodes": 2},
+}
+CELLS = ("n_agents=2", "n_agents=3")
+
+
+def write_study(folder: Path, **overrides) -> str:
+    study = {**STUDY, "overrides": {**STUDY["overrides"], **overrides}}
+    path = folder / "study.yaml"
+    path.write_text(yaml.safe_dump(study))
+    return str(path)
+
+
+def assert_same_cells(a: Path, b: Path) -> None:
+    """Every cell's networks, episodes, summary and evaluation equal in two study dirs."""
+    for cell in CELLS:
+        x, y = a / "cells" / cell, b / "cells" / cell
+        for name in ("summary.json", "eval/results.json"):
+            assert json.loads((x / name).read_text()) == json.loads((y / name).read_text()), name
+        ex, ey = np.load(x / "episodes.npz"), np.load(y / "episodes.npz")
+        assert ex.files == ey.files and all(np.array_equal(ex[k], ey[k]) for k in ex.files)
+        nx, ny = (torch.load(d / "networks.pt", weights_only=True) for d in (x, y))
+        for key in ("weights", "biases"):
+            assert all(torch.equal(p, q) for p, q in zip(nx[key], ny[key], strict=True)), key
+
+
+def tensorboard_steps(run_dir: Path) -> list[int]:
+    from tensorboard.backend.event_processing.plugin_event_multiplexer import EventMultiplexer
+
+    events = EventMultiplexer()
+    events.AddRunsFromDirectory(str(run_dir / "tb"))
+    events.Reload()
+    return [e.step for e in events.Tensors(".", "train/epsilon")]
+
+
+@pytest.fixture(scope="module")
+def alone(tmp_path_factory):
+    """The study trained without a cluster, in this process: what every other way must give."""
+    tmp = tmp_path_factory.mktemp("alone")
+    assert main(["study", write_study(tmp), "--out", str(tmp), "--no-progress"]) == 0
+    return tmp / "cl-quick"
+
+
+def run_cli(*args: str, **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), "SDL_VIDEODRIVER": "dummy"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "sosrl", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kwargs,
+    )
+
+
+# -- leases ---------------------------------------------------------------------------------
+def plant(folder: Path, **fields) -> Holder:
+    """A lease file of someone else's in ``folder`` (another host unless told)."""
+    values = {
+        "host": "elsewhere",
+        "pid": 1,
+        "proc_start": "",
+        "token": "theirs",
+        "start": time.time(),
+        "stale_after": 0.1,
+        **fields,
+    }
+    holder = Holder(**values)
+    write_text(folder / LEASE, holder.text())
+    return holder
+
+
+def test_a_fresh_lease_is_respected_and_released_leases_are_free(tmp_path):
+    with Lease(tmp_path, stale_after=30) as first:
+        assert read_holder(tmp_path).token == first.token
+        second = Lease(tmp_path, stale_after=30, poll=0.05)
+        assert not second.try_acquire()
+        assert not second.acquire(timeout=0.3)
+        assert read_holder(tmp_path).token == first.token
+    assert not (tmp_path / LEASE).exists()
+    assert second.acquire(timeout=1)
+    second.release()
+    # Another host's lease is respected for the longer of the two timeouts.
+    plant(tmp_path, stale_after=3.0)
+    assert not Lease(tmp_path, stale_after=0.2, poll=0.05).acquire(timeout=1.0)
+    assert read_holder(tmp_path).token == "theirs"
+
+
+def test_a_beating_lease_is_fresh_however_old_its_clock_says_it_is(tmp_path):
+    plant(tmp_path, start=time.time() - 3600)  # a holder whose clock is an hour behind
+    stop = threading.Event()
+
+    def beat():  # what the holder's heartbeat does
+        while not stop.wait(0.05):
+            os.utime(tmp_path / LEASE)
+
+    beating = threading.Thread(target=beat)
+    beating.start()
+    try:
+        assert not Lease(tmp_path, stale_after=0.3, poll=0.05).acquire(timeout=1.0)
+    finally:
+        stop.set()
+        beating.join()
+    assert read_holder(tmp_path).token == "theirs"
+
+
+def test_a_stale_lease_is_taken_over(tmp_path):
+    # This host, a process that has ended: stale at once.
+    code = "import os; print(os.getpid())"
+    ended = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    plant(tmp_path, host=socket.gethostname(), pid=int(ended.stdout), stale_after=3600)
+    lease = Lease(tmp_path, stale_after=3600)
+    assert lease.try_acquire()
+    assert read_holder(tmp_path).token == lease.token
+    lease.release()
+    # Another host whose lease has not changed for the timeout, by the waiter's clock.
+    plant(tmp_path, start=time.time() + 3600)  # a clock an hour ahead does not matter
+    lease = Lease(tmp_path, stale_after=0.5, poll=0.05)
+    began = time.monotonic()
+    assert lease.acquire(timeout=5)
+    assert time.monotonic() - began >= 0.5
+    assert read_holder(tmp_path).token == lease.token
+    lease.release()
+    # A lease file cut short by a crash goes stale like a silent one.
+    (tmp_path / LEASE).write_text("host: vm\npid: 1")
+    lease = Lease(tmp_path, stale_after=0.3, poll=0.05)
+    assert lease.acquire(timeout=5)
+    lease.release()
+    # Of several waiters on one stale lease, exactly one takes it over.
+    plant(tmp_path, host=socket.gethostname(), pid=int(ended.stdout))
+    waiters = [Lease(tmp_path, stale_after=60) for _ in range(8)]
+    taken = [w.try_acquire() for w in waiters]
+    assert sum(taken) == 1 and read_holder(tmp_path).token == waiters[taken.index(True)].token
+    for w in waiters:
+        w.release()
+
+
+def test_a_held_lease_beats_and_gives_way_when_taken_over(tmp_path):
+    lease = Lease(tmp_path, stale_after=0.4)
+    assert lease.try_acquire()
+    first = (tmp_path / LEASE).stat().st_mtime_ns
+    time.sleep(0.35)
+    assert (tmp_path / LEASE).stat().st_mtime_ns > first  # the heartbeat touched it
+    plant(tmp_path)  # taken over by another (as if this one had been judged stale)
+    time.sleep(0.3)
+    assert lease.lost
+    lease.release()  # leaves the new holder's lease alone
+    assert read_holder(tmp_path).token == "theirs"
+
+
+def test_a_lease_timeout_must_be_finite_and_positive(tmp_path):
+    for bad in (0, -1, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="finite number of seconds > 0"):
+            Lease(tmp_path, stale_after=bad)
+
+
+# -- the study on a cluster -----------------------------------------------------------------
+def test_a_study_on_a_local_cluster_gives_what_it_gives_without(alone, tmp_path, capsys):
+    path = write_study(tmp_path)
+    assert main(["study", path, "--out", str(tmp_path), "--cluster", "local:2"]) == 0
+    out = capsys.readouterr().out
+    assert "2 trainings on 2 workers, largest first" in out
+    assert out.index("n_agents=3: greedy") < out.index("study done")
+    assert_same_cells(alone, tmp_path / "cl-quick")
+    # --status reads it all back: done, with scores; no training.
+    assert main(["study", path, "--out", str(tmp_path), "--status"]) == 0
+    status = capsys.readouterr().out
+    assert "n_agents=2  done" in status and "16/16" in status and "2 cells: 2 done" in status
+    assert "nothing left to train" in status and "s ago" in status
+
+
+def test_status_shows_running_done_and_new_cells_and_writes_nothing(alone, tmp_path, capsys):
+    study_dir = shutil.copytree(alone, tmp_path / "cl-quick")
+    path = write_study(tmp_path)
+    running = study_dir / "cells" / "n_agents=2"
+    (running / "summary.json").unlink()
+    shutil.rmtree(running / "eval")
+    lease = Lease(running)  # this process, as if it trained the cell
+    assert lease.try_acquire()
+    try:
+        assert main(["study", path, "--out", str(tmp_path), "--status"]) == 0
+        status = capsys.readouterr().out
+        assert f"n_agents=2  running on {socket.gethostname()}:{os.getpid()}" in status
+        assert "16/16" in status  # the episodes in its checkpoint
+        assert "n_agents=3  done" in status and "2 cells: 1 done, 1 running" in status
+        assert "nothing left to train" in status  # its evaluation is all that is left
+    finally:
+        lease.release()
+    shutil.rmtree(running)
+    assert main(["study", path, "--out", str(tmp_path), "--status"]) == 0
+    status = capsys.readouterr().out
+    assert "n_agents=2  new" in status and "0/16" in status and "1 done, 1 new" in status
+    assert "s of training left" in status  # estimated from the done cell's time
+    assert not running.exists()  # --status writes nothing
+
+
+@pytest.mark.parametrize("cluster", [[], ["--cluster", "local:2"]], ids=["alone", "local:2"])
+def test_a_failed_cell_is_reported_and_the_others_go_on(alone, tmp_path, capsys, cluster):
+    cells = tmp_path / "cl-quick" / "cells"
+    broken = cells / "n_agents=3"  # its training fails where it runs: a checkpoint gone bad
+    broken.mkdir(parents=True)
+    shutil.copy(alone / "cells" / "n_agents=3" / "config.yaml", broken / "config.yaml")
+    (broken / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    path = write_study(tmp_path)
+    assert main(["study", path, "--out", str(tmp_path), *cluster]) == 1
+    captured = capsys.readouterr()
+    assert "1 of 2 trainings failed" in captured.err
+    assert "n_agents=3: ArtifactError:" in captured.err and "checkpoint.pt" in captured.err
+    assert "n_agents=3: FAILED, ArtifactError" in captured.out  # said when it happened
+    assert (cells / "n_agents=2" / "eval" / "results.json").is_file()  # the other went on
+    trace = (broken / "error.txt").read_text()
+    assert "Traceback" in trace and "not a readable sosrl checkpoint" in trace
+    # Fixed and run again: the failed cell trains, its error record goes.
+    (broken / "checkpoint.pt").unlink()
+    assert main(["study", path, "--out", str(tmp_path), "--no-progress", *cluster]) == 0
+    assert not (broken / "error.txt").exists()
+    assert_same_cells(alone, tmp_path / "cl-quick")
+
+
+def test_two_drivers_on_one_study_train_every_cell_once(alone, tmp_path):
+    path = write_study(tmp_path)
+    # One on a local cluster, one without: the leases are the same either way.
+    extra = (["--cluster", "local:1"], [])
+    drivers = [run_cli("study", path, "--out", str(tmp_path), *x) for x in extra]
+    outputs = [d.communicate(timeout=300)[0] for d in drivers]
+    assert [d.returncode for d in drivers] == [0, 0], outputs
+    for cell in CELLS:
+        # One process wrote the cell's logs (training and evaluation), as many as alone.
+        events = list((tmp_path / "cl-quick" / "cells" / cell / "tb").glob("events.*"))
+        assert len({e.name.rsplit(".", 2)[1] for e in events}) == 1, (cell, events)  # pid
+        assert len(events) == len(list((alone / "cells" / cell / "tb").glob("events.*")))
+        # One driver trained it; the other found it done (when it reached it before the end).
+        assert sum(o.count(f"{cell}: greedy") for o in outputs) == 1, outputs
+        assert sum(o.count(f"{cell}: done by another task") for o in outputs) <= 1, outputs
+    assert_same_cells(alone, tmp_path / "cl-quick")
+
+
+def test_a_killed_workers_cell_resumes_from_its_checkpoint(alone, tmp_path):
+    path = write_study(tmp_path, **{"train.checkpoint_every": 100})
+    study_dir = tmp_path / "cl-quick"
+    driver = run_cli("study", path, "--out", str(tmp_path), "--cluster", "local:2")
+    victim, deadline = None, time.time() + 180
+    while victim is None:
+        assert time.time() < deadline and driver.poll() is None, "no checkpoint to kill at"
+        for cell in CELLS:
+            run_dir = study_dir / "cells" / cell
+            holder = read_holder(run_dir)
+            if holder and (run_dir / "checkpoint.pt").is_file():
+                if not (run_dir / "summary.json").exists():
+                    victim = (cell, holder.pid)
+        time.sleep(0.02)
+    os.kill(victim[1], signal.SIGKILL)
+    out = driver.communicate(timeout=300)[0]
+    assert driver.returncode == 0, out
+    record = yaml.safe_load((study_dir / "cells" / victim[0] / "task.yaml").read_text())
+    assert record["resumed"] is True and record["pid"] != victim[1]
+    assert_same_cells(alone, study_dir)
+    for cell in CELLS:  # each logged step once, as in the uninterrupted study
+        assert tensorboard_steps(study_dir / "cells" / cell) == tensorboard_steps(
+            alone / "cells" / cell
+        )
+
+
+def test_the_probe_refuses_a_study_directory_the_workers_cannot_see(tmp_path, capsys):
+    """A worker in a mount namespace of its own, where the study's folder is an empty tmpfs:
+    the same path, another folder (a node-local /tmp on a cluster)."""
+    distributed = pytest.importorskip("distributed")
+    if shutil.which("unshare") is None:
+        pytest.skip("needs unshare(1) for a worker that sees other files")
+    out = tmp_path / "out"
+    out.mkdir()
+    trial = subprocess.run(
+        ["unshare", "-rm", "sh", "-c", f"mount -t tmpfs none {out}"], capture_output=True
+    )
+    if trial.returncode != 0:
+        pytest.skip(f"no mount namespaces here: {trial.stderr.decode().strip()}")
+    with distributed.LocalCluster(
+        n_workers=0, host="127.0.0.1", dashboard_address=None, scheduler_port=0
+    ) as cluster:
+        address = cluster.scheduler_address
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+        worker = subprocess.Popen(
+            [
+                "unshare",
+                "-rm",
+                "sh",
+                "-c",
+                f"mount -t tmpfs none {out} && exec {sys.executable} -m "
+                f"distributed.cli.dask_worker {address} --host 127.0.0.1 --nthreads 1 "
+                "--no-dashboard --no-nanny",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            code = main(["study", write_study(tmp_path), "--out", str(out), "--cluster", address])
+        finally:
+            worker.terminate()
+            worker.wait(timeout=30)
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "do not see the study directory" in err and str(out / "cl-quick") in err
+    assert not (out / "cl-quick" / "cells" / "n_agents=2" / "config.yaml").exists()
