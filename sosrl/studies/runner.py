@@ -177,7 +177,7 @@ def run_study(
         note(bar, split)
     if progress and not local and tasks:
         note(bar, f"{len(tasks)} trainings on {slots} workers, largest first")
-    for task in tasks if progress and backend.slot_bytes else ():
+    for task in tasks if backend.slot_bytes else ():  # a warning: shown without progress too
         need = sum(bytes_per_run(c.config) * c.config.train.runs for c in task.cells)
         if need > 0.9 * backend.slot_bytes:
             note(
