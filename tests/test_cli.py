@@ -317,3 +317,43 @@ def test_user_mistakes_that_reach_deep_code_are_one_line_errors(tmp_path, capsys
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, (argv, err)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("anywhere", "options_last"),
+    [
+        (
+            ["train", "self_assembly_quick", "--threads", "1", "--no-progress", "train.runs=4"],
+            ["train", "self_assembly_quick", "train.runs=4", "--threads", "1", "--no-progress"],
+        ),
+        (
+            ["train", "--no-progress", "n_agents=3", "--threads", "2", "train.runs=4"],
+            ["train", "n_agents=3", "train.runs=4", "--threads", "2", "--no-progress"],
+        ),
+        (
+            ["study", "--status", "box_pushing_w_f", "--out", "x", "train.runs=2"],
+            ["study", "box_pushing_w_f", "train.runs=2", "--out", "x", "--status"],
+        ),
+        (
+            ["eval", "--noise", "0.2", "runs/a", "--sets", "3"],
+            ["eval", "runs/a", "--noise", "0.2", "--sets", "3"],
+        ),
+    ],
+)
+def test_options_and_overrides_may_come_in_any_order(anywhere, options_last):
+    from sosrl.cli import parse
+
+    assert vars(parse(anywhere)) == vars(parse(options_last))
+    args = parse(anywhere)
+    assert args.command == anywhere[0]
+    if args.command == "train":
+        assert args.no_progress and "train.runs=4" in args.config
+
+
+def test_an_unknown_option_anywhere_is_still_refused(capsys):
+    from sosrl.cli import parse
+
+    with pytest.raises(SystemExit) as stop:
+        parse(["train", "n_agents=3", "--threds", "2"])
+    assert stop.value.code == 2
+    assert "unrecognized arguments: --threds" in capsys.readouterr().err

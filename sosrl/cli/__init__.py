@@ -22,6 +22,11 @@ COMMANDS = {
 
 
 def parser() -> argparse.ArgumentParser:
+    """The ``sosrl`` argument parser, one sub-parser per command."""
+    return _parsers()[0]
+
+
+def _parsers() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
     top = argparse.ArgumentParser(
         prog="sosrl",
         description="Train and evaluate self-organizing multi-agent systems (IQL on TorchRL).",
@@ -30,13 +35,25 @@ def parser() -> argparse.ArgumentParser:
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in COMMANDS.items():
         module.add_parser(sub, name)
-    return top
+    return top, dict(sub.choices)
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    """The command line, with a sub-command's options and its positional arguments (a config,
+    ``key=value`` overrides) in any order: ``sosrl train --no-progress train.runs=4 --threads
+    2`` and ``sosrl train train.runs=4 --threads 2 --no-progress`` are the same."""
+    top, commands = _parsers()
+    if not argv or argv[0] not in commands:
+        return top.parse_args(argv)  # --help, --version, or an unknown command's message
+    args = commands[argv[0]].parse_intermixed_args(argv[1:])
+    args.command = argv[0]
+    return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sosrl`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser().parse_args(argv)
+    args = parse(argv)
     args.argv = argv  # as typed, for the records that name their command (bench JSON)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # no storage-size chatter
     try:
