@@ -68,13 +68,8 @@ class Holder:
 
 def read_holder(folder: str | Path) -> Holder | None:
     """The lease in ``folder``, or None when there is none (or it is not a lease file)."""
-    return read_holder_at(Path(folder) / LEASE)
-
-
-def read_holder_at(path: Path) -> Holder | None:
-    """A lease file under any name."""
     try:
-        return Holder(**yaml.safe_load(path.read_text(encoding="utf-8")))
+        return Holder(**yaml.safe_load((Path(folder) / LEASE).read_text(encoding="utf-8")))
     except (OSError, yaml.YAMLError, TypeError, ValueError):
         return None
 
