@@ -26,7 +26,7 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
-from sosrl.errors import ConfigError
+from sosrl.errors import ArtifactError, ConfigError
 
 __all__ = [
     "ConfigError",
@@ -54,6 +54,27 @@ class _Dumper(yaml.SafeDumper):
     run named ``1e3``), so that what it writes reads back the same."""
 
 
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+    """A mapping whose keys are all different: YAML itself lets the last of two equal keys win
+    silently, which would hide a typo'd copy of a setting."""
+    loader.flatten_mapping(node)
+    seen: dict[Any, Any] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                problem=f"the key {key!r} appears twice ({seen[key]} and",
+                problem_mark=key_node.start_mark,
+            )
+        try:
+            seen[key] = f"line {key_node.start_mark.line + 1}"
+        except TypeError:  # an unhashable key: the safe constructor refuses it below
+            break
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
 _EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$")
 for _cls in (_Loader, _Dumper):
     _cls.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list("-+0123456789."))
@@ -62,6 +83,19 @@ for _cls in (_Loader, _Dumper):
 def read_yaml(text: str) -> Any:
     """``text`` parsed as YAML by the safe loader, exponents without a dot read as floats."""
     return yaml.load(text, Loader=_Loader)  # a SafeLoader: builds plain data only
+
+
+def yaml_problem(err: yaml.YAMLError) -> str:
+    """One line of what PyYAML found wrong and where (its own message spans several lines and
+    quotes the text)."""
+    problem = getattr(err, "problem", None)
+    mark = getattr(err, "problem_mark", None)
+    if problem is None:
+        return " ".join(str(err).split())
+    where = f"line {mark.line + 1}" if mark is not None else ""
+    if problem.endswith(" and"):  # the duplicate key's message ends with its second line
+        return f"{problem} {where})"
+    return f"{problem} at {where}, column {mark.column + 1}" if mark is not None else problem
 
 
 def dump_yaml(data: Any, flow: bool = False) -> str:
@@ -184,6 +218,10 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | None, prefix: str = "") ->
             raise ConfigError(
                 _join(prefix, str(key)), data[key], f"unknown key; known keys: {sorted(fields)}"
             )
+    for name, f in fields.items():
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and name not in data:
+            raise ConfigError(_join(prefix, name), None, "is required and missing")
     kwargs = {name: _convert(hints[name], data[name], _join(prefix, name)) for name in data}
     obj = cls(**kwargs)
     validate = getattr(obj, "validate", None)
@@ -242,23 +280,28 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping from ``path`` (an empty file gives ``{}``)."""
+def load_yaml(path: str | Path, empty_ok: bool = True) -> dict[str, Any]:
+    """Read a YAML mapping from ``path`` (an empty file gives ``{}``, or is refused unless
+    ``empty_ok``).
+
+    Raises:
+        ArtifactError: naming the file, when it cannot be read, is not text, is not YAML (a
+            key given twice included), or holds something other than a mapping.
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as err:
-        raise ConfigError(
-            str(path), str(path), f"cannot read config file: {err.strerror}"
-        ) from None
+        raise ArtifactError(path, f"cannot read it: {err.strerror}") from None
     except UnicodeDecodeError:
-        raise ConfigError(str(path), str(path), "not a YAML file: its bytes are not text") from None
+        raise ArtifactError(path, "not a YAML file: its bytes are not text") from None
     try:
         data = read_yaml(text)
     except yaml.YAMLError as err:
-        raise ConfigError(str(path), str(path), f"not valid YAML: {err}") from None
-    if data is None:
+        raise ArtifactError(path, f"not valid YAML: {yaml_problem(err)}") from None
+    if data is None and empty_ok:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(str(path), data, "the file must hold a mapping at the top level")
+        found = "nothing" if data is None else f"a {type(data).__name__}"
+        raise ArtifactError(path, f"must hold a mapping (key: value lines) and holds {found}")
     return data

@@ -1,14 +1,16 @@
 """The project's own errors: bad input from the user, as opposed to a bug.
 
 An :class:`InputError` is something the user can fix — a config value, a command-line argument,
-a file handed to sosrl. The ``sosrl`` command prints it as one line and exits with status 2;
-any other exception is a bug and shows its traceback. ``InputError`` derives from
-``ValueError``, so callers that catch that keep working.
+a file handed to sosrl. The ``sosrl`` command prints it as one line and exits with status 2.
+A :class:`WriteError` is the machine's: a file could not be written (a full disk, a permission);
+it is one line too, with exit status 1. Any other exception is a bug and shows its traceback.
+``InputError`` derives from ``ValueError``, so callers that catch that keep working.
 """
 
 from __future__ import annotations
 
 import pickle
+import struct
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -18,11 +20,18 @@ LOAD_ERRORS = (
     EOFError,
     RuntimeError,
     ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+    AttributeError,
+    struct.error,
     pickle.UnpicklingError,
     zipfile.BadZipFile,
 )
 """What ``torch.load`` raises for a file that is missing, truncated, not a torch file, or holds
-more than plain data (``weights_only``); a memory error is not among them."""
+more than plain data (``weights_only``): bytes that are no torch file reach its unpickler, which
+fails in many ways (a ``KeyError`` for a memo it never stored, ...); a memory error is not among
+them."""
 
 
 class InputError(ValueError):
@@ -50,3 +59,15 @@ class ArtifactError(InputError):
     def __init__(self, path: str | Path, reason: str):
         self.path = Path(path)
         super().__init__(f"{path}: {reason}")
+
+
+class WriteError(Exception):
+    """A file or folder sosrl writes could not be written: a full disk, a permission, a
+    read-only file system. The file it would have replaced is intact, and no temporary file is
+    left (:func:`sosrl.files.atomic_write`). The message starts with the path."""
+
+    def __init__(self, path: str | Path, err: OSError):
+        self.path = Path(path)
+        self.errno = err.errno
+        reason = err.strerror or type(err).__name__
+        super().__init__(f"{path}: cannot write it: {reason}")

@@ -77,6 +77,13 @@ def build(data: dict[str, Any]) -> ExperimentConfig:
     if getattr(env, "backend", "torch") == "pymunk" and cfg.train.device != "cpu":
         reason = f"the pymunk back-end runs on the CPU only (train.device is {cfg.train.device})"
         raise ConfigError("env.backend", env.backend, reason)
+    largest = env.largest_team()
+    if largest is not None and cfg.n_agents > largest:
+        reason = (
+            f"this layout holds at most {largest} agents: a larger team's random pushes carry "
+            "the box into a wall or an obstacle at the first step of nearly every episode"
+        )
+        raise ConfigError("n_agents", cfg.n_agents, reason)
     return dataclasses.replace(cfg, env=env)
 
 

@@ -3,7 +3,8 @@
 A file is written to a temporary file beside it, flushed to disk, then moved over the target in
 one ``os.replace``: a reader (or a run killed mid-write) sees the previous file or the new one,
 never a part of one. When the write fails — a full disk, a permission error, an exception in the
-writer — the temporary file is removed and the previous file is left as it was.
+writer — the temporary file is removed and the previous file is left as it was; the file
+system's refusal is raised as :class:`~sosrl.errors.WriteError`, naming the file.
 
 The helpers below are :func:`atomic_write` for the formats sosrl uses: text and JSON, tables as
 CSV and JSON, ``torch.save`` payloads, compressed NumPy archives.
@@ -15,6 +16,7 @@ import csv
 import io
 import json
 import os
+import sys
 import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +24,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import torch
+
+from sosrl.errors import ConfigError, WriteError
 
 
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
@@ -33,22 +37,73 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """
     path = Path(path)
     tmp = _temporary(path)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as err:
+        raise WriteError(path, err) from None
     try:
         with os.fdopen(fd, "wb") as file:
             write(file)
             file.flush()
             os.fsync(file.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         tmp.unlink(missing_ok=True)
+        if isinstance(err, OSError) and err.errno is not None:
+            raise WriteError(path, err) from None
         raise
+    return path
+
+
+def check_folder(value: str | Path, field: str) -> Path:
+    """Refuse, before any work, a folder to write into that is a file or lies under one (a
+    :class:`~sosrl.errors.ConfigError` for ``field``); one that does not exist yet is fine."""
+    path = probe = Path(value)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        where = "is a file" if probe == path else f"lies in {probe}, a file"
+        raise ConfigError(field, str(value), f"{where}, not a folder")
+    return path
+
+
+def make_folder(path: str | Path) -> Path:
+    """``mkdir -p path``; the file system's refusal as :class:`~sosrl.errors.WriteError`."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise WriteError(path, err) from None
     return path
 
 
 def _temporary(path: Path) -> Path:
     """A fresh hidden name beside ``path`` for a file being written."""
     return path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
+
+
+def stale_temporaries(folder: Path, names: Sequence[str]) -> list[Path]:
+    """The temporary files in ``folder`` of writes of ``names`` that a process killed midway
+    left behind: those whose writer (the pid in the name) is gone from this host."""
+    stale = []
+    for name in names:
+        for tmp in folder.glob(f".{name}.*.tmp"):
+            pid = tmp.name[len(name) + 2 :].split("-", 1)[0]
+            if not (pid.isdigit() and _alive(int(pid))):
+                stale.append(tmp)
+    return stale
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # this process writes nothing while it clears up
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def create_new(path: str | Path, text: str) -> Path:
@@ -88,8 +143,26 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 
 def save_torch(obj: Any, path: str | Path) -> Path:
-    """``torch.save(obj)`` into ``path``, atomically."""
-    return atomic_write(path, lambda f: torch.save(obj, f))
+    """``torch.save(obj)`` into ``path``, atomically; the same data gives the same bytes."""
+    data = _canonical(obj)
+    return atomic_write(path, lambda f: torch.save(data, f))
+
+
+def _canonical(obj: Any) -> Any:
+    """``obj`` with fresh containers and every string interned. Pickle writes a second
+    reference to an object it has seen as a back-reference, so its bytes depend on which equal
+    strings happen to be one object (a ``"cpu"`` read from YAML, or the literal torch tags
+    storages with); equal strings made one object, and no container shared, the bytes depend
+    on the data alone."""
+    if isinstance(obj, str):
+        return sys.intern(str(obj))
+    if isinstance(obj, dict):
+        return {_canonical(k): _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, tuple) and type(obj) is tuple:
+        return tuple(_canonical(v) for v in obj)
+    return obj
 
 
 def save_npz(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:

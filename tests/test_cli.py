@@ -45,6 +45,30 @@ def test_render_keeps_existing_files_on_bad_input(tmp_path):
     assert main(["render", "--out", str(tmp_path / "x.jpg")]) == 2
 
 
+def test_an_existing_output_is_replaced_only_with_force_and_a_runs_own_file_never(tmp_path, capsys):
+    out = tmp_path / "x.png"
+    out.write_bytes(b"precious")
+    assert main(["render", "--frame", "--out", str(out)]) == 2
+    assert "--out: exists; add --force to replace it" in capsys.readouterr().err
+    assert out.read_bytes() == b"precious"
+    assert main(["render", "--frame", "--out", str(out), "--force"]) == 0
+    assert out.read_bytes().startswith(b"\x89PNG")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("n_agents: 4\n")
+    (run / "trajectory.png").write_bytes(b"the run's own picture")
+    for argv in (
+        ["render", "--frame", "--out", str(run / "trajectory.png"), "--force"],
+        ["bench", "--only", "env", "--json", str(run / "summary.json"), "--force"],
+    ):
+        if argv[0] == "bench":
+            (run / "summary.json").write_text("{}")
+        assert main(argv) == 2
+        assert "is a file of a sosrl run or study; never replaced" in capsys.readouterr().err
+    assert (run / "trajectory.png").read_bytes() == b"the run's own picture"
+    assert (run / "summary.json").read_text() == "{}"
+
+
 def test_bench_env_rows_render_as_tables(tmp_path, capsys):
     path = tmp_path / "env.json"
     argv = ["bench", "--quick", "--only", "env", "--envs", "1,3", "--json", str(path)]

@@ -2,6 +2,7 @@ import pytest
 
 from sosrl.config import ConfigError, apply_overrides, from_dict, parse_override, to_dict
 from sosrl.envs.box_pushing import BoxPushingConfig
+from sosrl.errors import ArtifactError
 from sosrl.experiment import build, load_config, presets, resolved
 
 
@@ -122,7 +123,7 @@ def test_yaml_file_source(tmp_path):
         load_config(str(tmp_path / "missing.yaml"))
     bad = tmp_path / "bad.yaml"
     bad.write_text("- a list\n")
-    with pytest.raises(ConfigError, match="mapping"):
+    with pytest.raises(ArtifactError, match=r"bad\.yaml: must hold a mapping"):
         load_config(str(bad))
 
 
@@ -133,3 +134,46 @@ def test_from_dict_rejects_non_mappings_and_accepts_ints_for_floats():
         from_dict(BoxPushingConfig, [1, 2], prefix="env")
     with pytest.raises(ConfigError, match="true or false"):
         from_dict(BoxPushingConfig, {"distance_input": 1})
+
+
+def test_a_yaml_key_given_twice_is_refused_naming_the_file_and_lines(tmp_path):
+    path = tmp_path / "twice.yaml"
+    path.write_text("n_agents: 2\ntrain:\n  lr: 0.1\n  runs: 4\n  lr: 0.2\n")
+    with pytest.raises(
+        ArtifactError, match=r"twice\.yaml: .*'lr' appears twice \(line 3 and line 5\)"
+    ):
+        load_config(str(path))
+    path.write_text("{a: 1, a: 2}\n")
+    with pytest.raises(ArtifactError, match="'a' appears twice"):
+        load_config(str(path))
+
+
+def test_a_required_field_left_out_is_named():
+    from sosrl.studies.config import StudyConfig
+
+    with pytest.raises(ConfigError, match=r"^name: is required and missing"):
+        from_dict(StudyConfig, {"grid": {"n_agents": [1]}})
+
+
+@pytest.mark.parametrize(
+    ("overrides", "largest"),
+    [
+        ([], 288),  # the nearest wall is 85 px from the box: (85 / 5)² = 289 > N
+        (["env.push_distance=10"], 72),  # (85 / 10)² = 72.25
+        (["env.push_distance=17"], 24),  # (85 / 17)² = 25 exactly: 25 is refused
+    ],
+)
+def test_a_team_larger_than_the_layout_holds_is_refused(overrides, largest):
+    assert load_config("box_pushing", overrides).env.largest_team() == largest
+    load_config("box_pushing", [*overrides, f"n_agents={largest}"])
+    with pytest.raises(ConfigError, match=f"^n_agents: this layout holds at most {largest} agents"):
+        load_config("box_pushing", [*overrides, f"n_agents={largest + 1}"])
+
+
+def test_rules_across_fields_are_checked_when_the_config_is_built():
+    with pytest.raises(ConfigError, match=r"^train\.eps_end: must not exceed eps_init"):
+        load_config("box_pushing", ["train.eps_init=0.1", "train.eps_end=0.5"])
+    with pytest.raises(ConfigError, match=r"^env\.goal: must lie ahead of the box"):
+        load_config("box_pushing", ["env.goal=[50, 240]"])
+    cfg = load_config("self_assembly")
+    assert cfg.env.largest_team() > 40  # the paper's largest team fits

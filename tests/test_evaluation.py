@@ -200,7 +200,7 @@ def test_sosrl_eval_refuses_a_run_directory_whose_files_disagree(trained_run, tm
     foreign = BatchedDuelingQNet(cfg.train.runs, cfg.n_agents, 29, (64, 128))  # self-assembly's
     save_networks(foreign, run / "networks.pt", {"task": "self_assembly"})
     assert main(["eval", str(run)]) == 2
-    assert "networks.pt (runs, agents, inputs, hidden, actions)" in capsys.readouterr().err
+    assert "networks.pt: (runs, agents, inputs, hidden, actions)" in capsys.readouterr().err
     wider = BatchedDuelingQNet(
         cfg.train.runs, cfg.n_agents, 10, cfg.train.hidden
     )  # 10 inputs, not 9

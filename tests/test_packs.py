@@ -11,6 +11,7 @@ import yaml
 from helpers import EASY_LAYOUT
 
 from sosrl.cli import main
+from sosrl.config import ConfigError
 from sosrl.envs import BoxPushingConfig, BoxPushingEnv, SelfAssemblyConfig, SelfAssemblyEnv
 from sosrl.experiment import load_config, load_configs
 from sosrl.modules import load_networks
@@ -185,6 +186,21 @@ def test_the_memory_estimate_grows_with_what_a_run_holds():
     # twice (the storage, and its copy while a checkpoint is written).
     assert bytes_per_run(big) - bytes_per_run(small) == 2 * 5 * 99_000 * 22 * 4
     assert runs_that_fit(small) >= 1 and runs_that_fit(big) <= runs_that_fit(small)
+
+
+def test_a_training_larger_than_the_memory_is_refused_naming_the_largest_part(monkeypatch):
+    import sosrl.trainers.memory as memory
+
+    cfg = load_config("box_pushing", ["train.runs=10", "train.buffer_size=100000"])
+    need = 10 * bytes_per_run(cfg)
+    monkeypatch.setattr(memory, "available_bytes", lambda device="cpu": need)
+    memory.check_fits([cfg])  # exactly what there is: accepted
+    monkeypatch.setattr(memory, "available_bytes", lambda device="cpu": need - 1)
+    with pytest.raises(ConfigError, match=r"^train\.buffer_size: a training of 10 runs needs"):
+        memory.check_fits([cfg])
+    wide = load_config("box_pushing", ["train.runs=10", "train.hidden=[4000,4000]"])
+    with pytest.raises(ConfigError, match=r"^train\.hidden: .*more than the .* available on cpu"):
+        memory.check_fits([wide])
 
 
 @pytest.mark.gpu

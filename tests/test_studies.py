@@ -134,7 +134,7 @@ def test_a_study_out_that_is_a_file_is_refused(tmp_path, capsys):
     study, blocker = write(tmp_path, TINY), tmp_path / "file"
     blocker.write_bytes(b"precious")
     assert main(["study", study, "--out", str(blocker / "sub"), "--no-progress"]) == 2
-    assert f"--out: {blocker} is not a folder" in capsys.readouterr().err
+    assert f"--out: lies in {blocker}, a file, not a folder" in capsys.readouterr().err
     assert blocker.read_bytes() == b"precious"
 
 

@@ -278,10 +278,10 @@ def test_a_resumed_runs_tensorboard_drops_what_was_logged_after_its_checkpoint(t
     from torch.utils.tensorboard import SummaryWriter
 
     from sosrl.rundir import tensorboard_start
-    from sosrl.trainers.checkpoint import FORMAT
+    from sosrl.trainers.checkpoint import FORMAT, KEYS
 
     checkpoint = tmp_path / "checkpoint.pt"
-    torch.save({"format": FORMAT, "env_steps": 25}, checkpoint)
+    torch.save({**dict.fromkeys(KEYS, 0), "format": FORMAT, "env_steps": 25}, checkpoint)
     # The killed run logged steps 10-30 past its checkpoint at 25; the resumed one logs 30-40.
     for steps, resume in (((10, 20, 30), False), ((30, 40), True)):
         if resume:
@@ -406,7 +406,12 @@ def test_the_trainer_trains_on_cuda(compiled):
 
 
 def test_checkpoints_keep_the_evaluation_history(tmp_path):
-    from sosrl.trainers.checkpoint import checkpoint_step, load_checkpoint, save_checkpoint
+    from sosrl.trainers.checkpoint import (
+        check_belongs,
+        checkpoint_step,
+        load_checkpoint,
+        save_checkpoint,
+    )
     from sosrl.trainers.learner import build_learner
 
     cfg = load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=2"])
@@ -421,3 +426,16 @@ def test_checkpoints_keep_the_evaluation_history(tmp_path):
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match=r"bad\.pt: not a readable sosrl checkpoint"):
         checkpoint_step(tmp_path / "bad.pt")
+    state = torch.load(tmp_path / "c.pt", weights_only=True)
+    del state["optim"], state["configs"]
+    torch.save(state, tmp_path / "part.pt")
+    with pytest.raises(
+        ValueError, match=r"part\.pt: not a whole sosrl checkpoint: it lacks configs, optim"
+    ):
+        load_checkpoint(fresh, tmp_path / "part.pt")
+    with pytest.raises(
+        ValueError, match=r"c\.pt: was trained under another config.*n_agents 2 -> 3"
+    ):
+        check_belongs(
+            tmp_path / "c.pt", [load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=3"])]
+        )

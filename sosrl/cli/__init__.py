@@ -8,8 +8,8 @@ import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
-from sosrl.cli import bench, evaluate, render, report, study, train
-from sosrl.errors import InputError
+from sosrl.cli import bench, doctor, evaluate, render, report, study, train
+from sosrl.errors import InputError, WriteError
 
 COMMANDS = {
     "train": train,
@@ -18,6 +18,7 @@ COMMANDS = {
     "report": report,
     "render": render,
     "bench": bench,
+    "doctor": doctor,
 }
 
 
@@ -59,8 +60,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return COMMANDS[args.command].run(args) or 0
     except InputError as err:  # the user's to fix: one line; anything else is a bug
-        print(f"sosrl {args.command}: error: {err}", file=sys.stderr)
+        print(f"sosrl {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except WriteError as err:  # the machine's: a full disk, a permission
+        print(f"sosrl {args.command}: error: {_one_line(err)}", file=sys.stderr)
+        return 1
+
+
+def _one_line(err: Exception) -> str:
+    """An error's message on one line (a message quoting a file's text may span several)."""
+    return " ".join(str(err).split())
 
 
 if __name__ == "__main__":

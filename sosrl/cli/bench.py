@@ -36,7 +36,7 @@ from sosrl.bench.training import PAPER_AGENTS, bench_side_by_side, bench_stock
 from sosrl.cli.common import output_path, require_compiler, require_device
 from sosrl.config import ConfigError
 from sosrl.errors import ArtifactError
-from sosrl.files import write_json
+from sosrl.files import make_folder, write_json
 
 ENV_SIZES = (1, 100, 1_000, 10_000)
 RUN_COUNTS = (1, 10, 100)
@@ -52,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     )
     p.add_argument("--quick", action="store_true", help="short timings (well under 2 minutes)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    p.add_argument("--force", action="store_true", help="replace --json if it exists")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     p.add_argument("--only", choices=("env", "train"), help="run one part only")
@@ -122,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     assembly_runs = _counts(args.assembly_runs, "--assembly-runs")
     if args.study_runs < 1:
         raise ConfigError("--study-runs", args.study_runs, "must be an integer >= 1")
-    json_path = output_path(args.json, "--json", ".json") if args.json else None
+    json_path = output_path(args.json, "--json", ".json", args.force) if args.json else None
     if args.threads < 1:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
     if args.breakdown and args.only == "env":
@@ -156,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
             "date": time.strftime("%Y-%m-%d %H:%M %Z"),
             "command": " ".join(["sosrl", *map(shlex.quote, getattr(args, "argv", []))]),
         }
-        json_path.parent.mkdir(parents=True, exist_ok=True)
+        make_folder(json_path.parent)
         write_json(json_path, {"meta": meta, "results": rows, **summary})
         print(f"-> {json_path}")
     return 0

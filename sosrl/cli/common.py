@@ -11,6 +11,11 @@ import torch
 
 from sosrl.config import ConfigError, check_device
 from sosrl.experiment import ExperimentConfig, load_config
+from sosrl.files import check_folder
+from sosrl.rundir.layout import CONFIG, EVAL, OUTPUTS, PACK_RECORD
+from sosrl.studies.config import CELL_VALUES, STUDY_RECORD
+from sosrl.studies.lease import LEASE
+from sosrl.studies.task import ERROR_RECORD, TASK_RECORD
 
 DEFAULT_PRESET = "box_pushing"
 
@@ -41,19 +46,47 @@ def config_from_args(items: list[str], default: str = DEFAULT_PRESET) -> Experim
     return load_config(*split_config_args(items, default))
 
 
-def output_path(value: str, field: str, suffix: str) -> Path:
-    """Check an output file path before any work: right suffix, not a folder."""
+def output_path(value: str, field: str, suffix: str, force: bool = False) -> Path:
+    """Check an output file path before any work: right suffix, not a folder, in a folder
+    that is one (or can be made); an existing file only with ``force``, and never a file of a
+    run or study directory (its config, checkpoint, networks, summary, ...)."""
     path = Path(value)
     if path.suffix.lower() != suffix:
         raise ConfigError(field, value, f"must end in {suffix}")
     if path.is_dir():
         raise ConfigError(field, value, "is a folder, not a file")
-    parent = path.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ConfigError(field, value, f"{parent} is not a folder")
+    output_folder(str(path.parent), field)
+    if path.exists():
+        if is_run_file(path):
+            raise ConfigError(field, value, "is a file of a sosrl run or study; never replaced")
+        if not force:
+            raise ConfigError(field, value, "exists; add --force to replace it")
     return path
+
+
+def output_folder(value: str, field: str) -> Path:
+    """Check a folder to write into before any work: a folder, or one that can be made (no
+    part of its path is a file)."""
+    return check_folder(value, field)
+
+
+RUN_FILES = frozenset(
+    {*OUTPUTS, CONFIG, PACK_RECORD, STUDY_RECORD, CELL_VALUES, TASK_RECORD, ERROR_RECORD, LEASE}
+)
+"""The files sosrl keeps in a run, pack or study directory."""
+
+
+def is_run_file(path: Path) -> bool:
+    """Whether ``path`` is one of the files of a run, pack or study directory, or of a run's
+    ``eval/`` tables."""
+    if path.name in RUN_FILES and _is_run_folder(path.parent):
+        return True
+    return path.parent.name == EVAL and _is_run_folder(path.parent.parent)
+
+
+def _is_run_folder(folder: Path) -> bool:
+    markers = (CONFIG, PACK_RECORD, STUDY_RECORD, CELL_VALUES)
+    return any((folder / m).is_file() for m in markers)
 
 
 def require_device(value: str, field: str) -> None:

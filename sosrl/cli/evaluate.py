@@ -6,10 +6,10 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from sosrl.cli.common import require_device
+from sosrl.cli.common import is_run_file, output_folder, require_device
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
-from sosrl.files import write_table
+from sosrl.files import make_folder, write_table
 from sosrl.progress import note, progress_bar
 from sosrl.rundir.evaluate import EvalConfig, evaluate_run
 from sosrl.rundir.layout import EVAL, EVAL_TABLE, TENSORBOARD
@@ -41,7 +41,19 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", help="folder for the tables (default RUN_DIR/eval)")
+    p.add_argument("--force", action="store_true", help="replace the tables in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+OPTIONS = {
+    "noise": "--noise",
+    "team_sizes": "--team-sizes",
+    "sets": "--sets",
+    "episodes": "--episodes",
+}
+"""The option of each field of :class:`~sosrl.rundir.EvalConfig`."""
+RUN_TABLES = {f"{EVAL_TABLE}.csv", f"{EVAL_TABLE}.json"}
+"""The tables ``sosrl eval`` writes: in a run's ``eval/``, replaced with ``--force``."""
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
@@ -75,16 +87,23 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     sets = EvalConfig.sets if args.sets is None else args.sets  # checked now, chosen below
     spec = EvalConfig(parse_noise(args.noise), parse_sizes(args.team_sizes), sets, args.episodes)
-    spec.validate()
+    try:
+        spec.validate()
+    except ConfigError as err:  # named as the user wrote it
+        raise ConfigError(OPTIONS.get(err.field, err.field), err.value, err.reason) from None
     require_device(args.device, "--device")
     cfg, _, summary = read_run(run_dir)
+    spec.check_layout(cfg.env, "--team-sizes")
     if args.device != "cpu" and getattr(cfg.env, "backend", "torch") == "pymunk":
         raise ConfigError("--device", args.device, "the run's pymunk back-end runs on the CPU only")
     if args.sets is None:  # SPEC §4: the task's own count
         spec = dataclasses.replace(spec, sets=get_task(cfg.task).test_sets)
-    out = Path(args.out) if args.out else run_dir / EVAL
-    if (out / f"{EVAL_TABLE}.csv").exists():
-        raise ConfigError("--out", str(out), "already holds results.csv; choose another --out")
+    out = output_folder(args.out, "--out") if args.out else run_dir / EVAL
+    held = [out / f"{EVAL_TABLE}{ext}" for ext in (".csv", ".json")]
+    if any(p.exists() for p in held) and not args.force:
+        raise ConfigError("--out", str(out), "already holds results.csv; add --force to replace")
+    if any(p.is_dir() or (p.name not in RUN_TABLES and is_run_file(p)) for p in held):
+        raise ConfigError("--out", str(out), "its results.csv or .json is not a table to replace")
     task = get_task(cfg.task)
     unit = task.score_name
     # A setting is tested only where some network set qualifies (SPEC §4).
@@ -110,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"  greedy test: {g['score_mean']:.1f} ± {g['score_sem']:.1f} {unit}, {g['sets']} runs")
     if len(rows) == 1:
         print("  no run succeeded in its greedy test: no network set to transfer from")
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out)
     csv_path, _ = write_table(rows, out / EVAL_TABLE)
     _log_to_tensorboard(run_dir, rows)
     print(f"-> {csv_path} (and .json)")

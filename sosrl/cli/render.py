@@ -25,6 +25,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     )
     add_config_arguments(p)
     p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument(
         "--policy",
         choices=("heuristic", "random"),
@@ -39,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args.config)
-    out = output_path(args.out, "--out", ".png")
+    out = output_path(args.out, "--out", ".png", args.force)
     if not (args.scale > 0 and math.isfinite(args.scale)):
         raise ConfigError("--scale", args.scale, "must be a positive number")
     if args.every < 1:

@@ -12,6 +12,7 @@ import torch
 
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
+from sosrl.files import check_folder
 from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
 from sosrl.studies.config import STUDY_RECORD, load_study
 from sosrl.studies.lease import STALE_AFTER
@@ -87,10 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--dashboard", True, "needs --cluster local[:K]")
     if args.cluster is not None:
         parse_cluster(args.cluster)
-    out = Path(args.out)
-    existing = next(p for p in (out, *out.parents) if p.exists())
-    if not existing.is_dir():
-        raise ConfigError("--out", args.out, f"{existing} is not a folder")
+    out = check_folder(args.out, "--out")
     study = load_study(args.study)
     if args.status:
         return _status(study, args)

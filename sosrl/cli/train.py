@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -17,20 +19,28 @@ from sosrl.cli.common import (
 )
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
-from sosrl.experiment import ExperimentConfig, load_config, load_configs, values_name
+from sosrl.experiment import ExperimentConfig, load_configs, values_name
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
+    EPISODES,
+    NETWORKS,
     PACK_RECORD,
     SUMMARY,
+    TRAJECTORY,
+    check_out_dir,
     create_pack_dir,
     create_run_dir,
     read_pack_record,
 )
+from sosrl.rundir.read import read_run_config
 from sosrl.rundir.training import train_runs
+from sosrl.trainers.memory import check_fits
 from sosrl.trainers.pack import Pack
 
 QUICK_PRESET = "box_pushing_quick"
+FINAL_OUTPUTS = (EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
+"""A finished run's outputs; a resume makes those that are missing."""
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -55,7 +65,8 @@ def default_run_name(cfg: ExperimentConfig) -> str:
 
 
 def _resume_target(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfig, Path]], Path]:
-    """The runs a ``--resume`` continues, and the directory of their checkpoint."""
+    """The runs a ``--resume`` continues, and the directory of their checkpoint (which a
+    training killed before its first checkpoint does not have yet: it starts again)."""
     if args.config:
         raise ConfigError(
             "--resume",
@@ -63,27 +74,39 @@ def _resume_target(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfi
             "takes no config or overrides: the run directory's config.yaml is used",
         )
     folder = Path(args.resume)
+    if not folder.is_dir():
+        raise ConfigError("--resume", args.resume, "no such run directory")
     run_dirs = read_pack_record(folder) if (folder / PACK_RECORD).is_file() else [folder]
-    for needed in (*(d / CONFIG for d in run_dirs), folder / CHECKPOINT):
+    for needed in (d / CONFIG for d in run_dirs):
         if not needed.is_file():
-            raise ConfigError("--resume", args.resume, f"no {needed}: nothing to resume")
-    return [(load_config(str(d / CONFIG)), d) for d in run_dirs], folder
+            raise ConfigError("--resume", args.resume, f"no {needed}: not a run directory")
+    return [(read_run_config(d / CONFIG), d) for d in run_dirs], folder
 
 
-def _new_runs(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfig, Path]], Path]:
-    """The run directories of a new training, claimed: one, or one per value of a key given
-    a list (``env.w_f=[0,1,10]``: several runs trained as one, in a pack directory)."""
-    configs = load_configs(*split_config_args(args.config, default=QUICK_PRESET))
-    base = configs[0][1]
-    for _, cfg in configs:
+def _checked(configs: list[ExperimentConfig]) -> None:
+    """What a config alone cannot say: the device is here, a compiler for ``torch.compile``,
+    memory for the training."""
+    for cfg in configs:
         require_device(cfg.train.device, "train.device")
         if cfg.train.compile:
             require_compiler(cfg.train.device, "train.compile")
+    check_fits(configs)
+
+
+def _new_runs(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfig, Path]], Path]:
+    """The run directories of a new training, claimed once everything is checked: one, or
+    one per value of a key given a list (``env.w_f=[0,1,10]``: several runs trained as one, in
+    a pack directory)."""
+    configs = load_configs(*split_config_args(args.config, default=QUICK_PRESET))
+    base = configs[0][1]
     name = base.train.name or default_run_name(base)
+    check_out_dir(base.train.out_dir)
+    if len(configs) > 1:
+        Pack(tuple(cfg for _, cfg in configs))  # they can train as one (else a clear error)
+    _checked([cfg for _, cfg in configs])
     if len(configs) == 1:
         return [(base, create_run_dir(base, name))], Path(base.train.out_dir) / name
     names = [values_name(values) for values, _ in configs]
-    Pack(tuple(cfg for _, cfg in configs))  # they can train as one (else a clear error)
     pack_dir = create_pack_dir(base.train.out_dir, name, names)
     runs = []
     for run_name, (_, cfg) in zip(names, configs, strict=True):
@@ -99,22 +122,33 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
     if args.resume:
         runs, pack_dir = _resume_target(args)
-        if all((d / SUMMARY).is_file() for _, d in runs):
-            print(f"{pack_dir} has finished already (summary.json exists); nothing to do")
+        if all((d / name).is_file() for _, d in runs for name in FINAL_OUTPUTS):
+            print(f"{pack_dir} has finished already (its outputs exist); nothing to do")
             return 0
-        for cfg, _ in runs:
-            require_device(cfg.train.device, "train.device")
+        _checked([cfg for cfg, _ in runs])
+        resume = (pack_dir / CHECKPOINT).is_file()
+        if not resume:
+            print(f"{pack_dir} has no checkpoint yet: training it from the beginning")
     else:
+        resume = False
         runs, pack_dir = _new_runs(args)
     torch.set_num_threads(args.threads)
     cfg = runs[0][0]
-    verb = "resuming" if args.resume else "training"
+    verb = "resuming" if resume else "training"
     total = sum(c.train.runs for c, _ in runs)
     what = f"{total} runs of {cfg.task} with N = {cfg.n_agents}"
     if len(runs) > 1:
         what += f" ({len(runs)} run directories trained as one)"
     print(f"{verb} {what} -> {pack_dir}")
-    results = train_runs(runs, pack_dir, resume=bool(args.resume), progress=not args.no_progress)
+    try:
+        results = train_runs(runs, pack_dir, resume=resume, progress=not args.no_progress)
+    except BaseException:
+        if not args.resume and not (pack_dir / CHECKPOINT).is_file():
+            # A new training that stopped before its first checkpoint leaves nothing to resume:
+            # nothing is left either, so that the same command can run again.
+            shutil.rmtree(pack_dir, ignore_errors=True)
+            print(f"stopped before its first checkpoint: {pack_dir} removed", file=sys.stderr)
+        raise
     task = get_task(cfg.task)
     for (run_cfg, run_dir), result in zip(runs, results, strict=True):
         score = float(task.score(result.greedy).float().mean())

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from sosrl.envs.geometry import box_corners
-from sosrl.files import atomic_write
+from sosrl.files import atomic_write, make_folder
 
 Color = tuple[int, int, int] | tuple[int, int, int, int]
 
@@ -136,6 +136,6 @@ def save_png(frame: np.ndarray, path: str | Path) -> Path:
     path = Path(path)
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"expected a uint8 [H, W, 3] frame, got {frame.dtype} {frame.shape}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(path.parent)
     surface = pg.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2)))
     return atomic_write(path, lambda file: pg.image.save(surface, file, "frame.png"))

@@ -50,6 +50,13 @@ class EvalConfig:
         check(self.sets >= 1, f"{p}sets", self.sets, "must be >= 1")
         check(self.episodes >= 1, f"{p}episodes", self.episodes, "must be >= 1")
 
+    def check_layout(self, env: Any, field: str = "team_sizes") -> None:
+        """Refuse test team sizes that the layout of ``env`` (a task's env config) cannot
+        hold (see ``largest_team``), before any test is played."""
+        largest = env.largest_team()
+        too_big = [n for n in self.team_sizes if largest is not None and n > largest]
+        check(not too_big, field, self.team_sizes, f"this layout holds at most {largest} agents")
+
 
 def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     """The quality-of-knowledge row: the mean ± SEM over runs of each run's greedy-test score
@@ -75,6 +82,7 @@ def evaluate_run(
     """All table rows for ``run_dir`` under ``spec`` (see the module docstring)."""
     spec.validate()
     cfg, networks, summary = read_run(run_dir)
+    spec.check_layout(cfg.env)
     success = torch.from_numpy(greedy_success(summary))
     gen = torch.Generator().manual_seed(seed)
     runs = network_sets(cfg.task, success, spec.sets, gen)

@@ -16,12 +16,17 @@ Layout (``<train.out_dir>/<train.name>/``):
 
 from __future__ import annotations
 
+import fcntl
+import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from sosrl.config import ConfigError, dump_yaml, read_yaml
-from sosrl.errors import ArtifactError
+from sosrl.errors import ArtifactError, InputError
 from sosrl.experiment import resolved
-from sosrl.files import create_new, write_text
+from sosrl.files import check_folder, create_new, make_folder, stale_temporaries, write_text
 from sosrl.trainers.config import ExperimentConfig
 
 CONFIG = "config.yaml"
@@ -64,10 +69,56 @@ def read_pack_record(pack_dir: Path) -> list[Path]:
     return runs
 
 
+OUTPUTS = (CHECKPOINT, EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
+"""The files a training writes into its run directory (a pack directory: the checkpoint)."""
+
+
+def check_out_dir(out_dir: str | Path, field: str = "train.out_dir") -> Path:
+    """Refuse, before anything is made, a folder for run directories that is a file or lies
+    under one."""
+    return check_folder(out_dir, field)
+
+
+@contextmanager
+def training_lock(folder: Path) -> Iterator[None]:
+    """Hold ``folder`` (a run or pack directory) for one training at a time: a second
+    ``sosrl train --resume`` of a directory that is training is refused at once. The lock is
+    the kernel's (``flock`` on the folder), so it goes with its process, however that ends;
+    on a file system without locks the folder is not guarded."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{folder} is being trained by another process right now") from None
+        except OSError:
+            pass  # no locks on this file system
+        yield
+    finally:
+        os.close(fd)
+
+
+def remove_leftovers(folder: Path, fresh: bool) -> None:
+    """Clear what a killed training left in ``folder``: the temporary files of writes cut
+    short (:func:`sosrl.files.atomic_write`); with ``fresh`` (a training that starts again
+    from the beginning, having never reached a checkpoint), its TensorBoard logs too, which
+    the new start logs again."""
+    for tmp in stale_temporaries(folder, (*OUTPUTS, CONFIG, PACK_RECORD)):
+        tmp.unlink(missing_ok=True)
+    if fresh:
+        shutil.rmtree(folder / TENSORBOARD, ignore_errors=True)
+
+
 def _claim(folder: Path, name: str, marker: str, text: str) -> Path:
+    check_out_dir(folder.parent)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError("train.name", name, f"{folder} is a file, not a run directory")
+    if folder.exists():  # a claim killed before its marker appeared left only this
+        for tmp in stale_temporaries(folder, (marker,)):
+            tmp.unlink(missing_ok=True)
     if folder.exists() and any(folder.iterdir()):
         raise ConfigError("train.name", name, f"run directory {folder} exists and is not empty")
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder)
     # The directory is claimed by its marker appearing, whole, under a name that must not exist
     # yet: of two trainings started into one directory at once, one fails here.
     try:

@@ -12,13 +12,14 @@ pack's checkpoint and its throughput log go to a pack directory of their own.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
+from typing import Any
 
-from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD
+from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD, remove_leftovers, training_lock
 from sosrl.rundir.outputs import write_outputs
-from sosrl.trainers.checkpoint import checkpoint_step
+from sosrl.trainers.checkpoint import check_belongs, checkpoint_step
 from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.hooks import EvalHook
 from sosrl.trainers.iql import TrainResult
@@ -57,12 +58,19 @@ def train_runs(
     pack_dir = Path(pack_dir)
     run_dirs = [Path(d) for _, d in cells]
     checkpoint = pack_dir / CHECKPOINT
-    # Checked before the writers open: their start markers would purge the runs' history.
-    purge = tensorboard_start(checkpoint, resume)
     with ExitStack() as stack:
+        stack.enter_context(training_lock(pack_dir))
+        if resume:  # before the writers open: their start markers would purge the history
+            check_belongs(checkpoint, [cfg for cfg, _ in cells])
+        for folder in dict.fromkeys([pack_dir, *run_dirs]):
+            remove_leftovers(folder, fresh=not resume)
+        purge = tensorboard_start(checkpoint, resume)
 
-        def writer(folder: Path):
-            return stack.enter_context(SummaryWriter(str(folder / TENSORBOARD), purge_step=purge))
+        def writer(folder: Path) -> _OpenedOnUse:
+            logs = str(folder / TENSORBOARD)
+            opened = _OpenedOnUse(lambda: SummaryWriter(logs, purge_step=purge))
+            stack.callback(opened.close)
+            return opened
 
         loggers = [writer(d) for d in run_dirs]
         pack_logger = None if pack_dir in run_dirs else writer(pack_dir)
@@ -92,3 +100,21 @@ def tensorboard_start(checkpoint: str | Path, resume: bool) -> int:
     of a run as its beginning and only a later one as a restart to purge after.
     """
     return checkpoint_step(checkpoint) + 1 if resume else 0
+
+
+class _OpenedOnUse:
+    """A TensorBoard writer made at its first use: nothing is written into a run's ``tb/``
+    before the training has built and its checkpoint has loaded (a checkpoint that does not
+    fit is refused with the directory as it was)."""
+
+    def __init__(self, make: Callable[[], Any]):
+        self._make, self._writer = make, None
+
+    def __getattr__(self, name: str) -> Any:
+        if self._writer is None:
+            self._writer = self._make()
+        return getattr(self._writer, name)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()

@@ -7,13 +7,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from sosrl.config import ConfigError
-from sosrl.experiment import load_config
+from sosrl.config import ConfigError, load_yaml
 from sosrl.rundir.layout import CONFIG, EPISODES, EVAL, EVAL_TABLE, SUMMARY
-from sosrl.rundir.read import greedy_scores, read_eval_table, read_summary
+from sosrl.rundir.read import greedy_scores, read_eval_table, read_run_config, read_summary
 from sosrl.studies.config import CELL_VALUES, STUDY_RECORD
+from sosrl.trainers.episodes import load_episodes
 
 
 @dataclass
@@ -41,7 +40,7 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
     marker = study_dir / STUDY_RECORD
     if not marker.is_file():
         raise ConfigError("STUDY_DIR", str(study_dir), "no study.yaml: not a study directory")
-    record = yaml.safe_load(marker.read_text())
+    record = load_yaml(marker)
     cells = []
     for run_dir in sorted((study_dir / "cells").glob("*"), key=_sort_key):
         if not (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
@@ -54,19 +53,17 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
 
 def read_cell(run_dir: Path) -> CellData:
     """One finished cell's config, episodes, greedy scores and evaluation table."""
-    cfg = load_config(str(run_dir / CONFIG))
-    summary = read_summary(run_dir / SUMMARY)
+    cfg = read_run_config(run_dir / CONFIG)
+    summary = read_summary(run_dir / SUMMARY, cfg)
     rows = read_eval_table(run_dir)
-    episodes = np.load(run_dir / EPISODES)
+    episodes = load_episodes(run_dir / EPISODES, cfg.train.runs)
     return CellData(
         id=run_dir.name,
         values=cell_values(run_dir),
         n_agents=cfg.n_agents,
         returns=episodes["returns"],
         components={
-            k.removeprefix("reward_"): episodes[k]
-            for k in episodes.files
-            if k.startswith("reward_")
+            k.removeprefix("reward_"): episodes[k] for k in episodes if k.startswith("reward_")
         },
         greedy_score=greedy_scores(summary),
         rows=rows,
@@ -79,7 +76,7 @@ def cell_values(run_dir: Path) -> dict[str, Any]:
     path = run_dir / CELL_VALUES
     if not path.is_file():
         raise ConfigError("STUDY_DIR", str(run_dir), "a cell without cell.yaml")
-    return yaml.safe_load(path.read_text())
+    return load_yaml(path, empty_ok=False)
 
 
 def _sort_key(run_dir: Path) -> tuple:

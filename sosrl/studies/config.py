@@ -104,7 +104,7 @@ def load_study(path: str) -> StudyConfig:
         p = preset_dir() / "studies" / f"{path}.yaml"
     if not p.is_file():
         raise ConfigError("study", path, "no such study file or preset")
-    return from_dict(StudyConfig, load_yaml(p))
+    return from_dict(StudyConfig, load_yaml(p, empty_ok=False))
 
 
 def _dotted(values: dict[str, Any]) -> list[str]:

@@ -23,7 +23,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from sosrl.files import atomic_write, write_json, write_table, write_text
+from sosrl.files import atomic_write, make_folder, write_json, write_table, write_text
 from sosrl.rundir.layout import TRAJECTORY
 from sosrl.statistics import best_sizes, magic_team_size, standard_error
 from sosrl.studies import figures
@@ -34,7 +34,7 @@ def make_report(study_dir: Path) -> Path:
     """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder."""
     record, cells = read_study(study_dir)
     out = study_dir / "report"
-    out.mkdir(exist_ok=True)
+    make_folder(out)
     rows = cell_rows(cells)
     transfer = transfer_rows(cells)
     magic = magic_sizes(cells)

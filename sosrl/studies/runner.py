@@ -24,19 +24,17 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Protocol
 
-import yaml
-
-from sosrl.config import ConfigError, to_dict
-from sosrl.experiment import load_config
-from sosrl.files import write_text
+from sosrl.config import ConfigError, dump_yaml, load_yaml, to_dict
+from sosrl.files import make_folder, write_text
 from sosrl.progress import note, progress_bar
 from sosrl.rundir.layout import CHECKPOINT, CONFIG
+from sosrl.rundir.read import read_run_config
 from sosrl.studies.config import CELL_VALUES, STUDY_RECORD, Cell, StudyConfig, plan
 from sosrl.studies.lease import STALE_AFTER
 from sosrl.studies.task import ERROR_RECORD, Failure, UnitResult, UnitTask, run_unit
 from sosrl.studies.units import cell_state, plan_trainings, unit_cost, unit_dir
 from sosrl.trainers.config import ExperimentConfig
-from sosrl.trainers.memory import bytes_per_run
+from sosrl.trainers.memory import bytes_per_run, check_fits
 
 Outcome = UnitResult | Failure
 """What a task gave: its result, or how it failed."""
@@ -101,13 +99,16 @@ def planned(
     directory was started with (if it was); nothing is written."""
     study_dir = out / f"{study.name}-{scale}"
     cells = [_placed(c, study_dir) for c in plan(study, scale, overrides)]
+    spec = study.at(scale)[2]
+    for cell in cells:  # the tests after training must be playable too
+        spec.check_layout(cell.config.env, "eval.team_sizes")
     marker = study_dir / STUDY_RECORD
-    if marker.is_file() and yaml.safe_load(marker.read_text()) != _record(study, scale, overrides):
+    if marker.is_file() and load_yaml(marker) != _record(study, scale, overrides):
         other = "holds a different study (or scale, or overrides); choose --out"
         raise ConfigError("study", str(study_dir), other)
     for cell in cells:  # a cell directory must hold this cell's config, or nothing
         cfg_file = study_dir / "cells" / cell.id / CONFIG
-        if cfg_file.is_file() and _unplaced(load_config(str(cfg_file))) != _unplaced(cell.config):
+        if cfg_file.is_file() and _unplaced(read_run_config(cfg_file)) != _unplaced(cell.config):
             raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
     return study_dir, cells
 
@@ -123,13 +124,13 @@ def prepare(
     study_dir, cells = planned(study, scale, overrides, out)
     marker = study_dir / STUDY_RECORD
     if not marker.is_file():
-        study_dir.mkdir(parents=True, exist_ok=True)
-        write_text(marker, yaml.safe_dump(_record(study, scale, overrides), sort_keys=False))
+        make_folder(study_dir)
+        write_text(marker, dump_yaml(_record(study, scale, overrides)))
     for cell in cells:
         cell_dir = study_dir / "cells" / cell.id
         if not (cell_dir / CELL_VALUES).is_file():  # the grid values, for the report
-            cell_dir.mkdir(parents=True, exist_ok=True)
-            write_text(cell_dir / CELL_VALUES, yaml.safe_dump(cell.values, sort_keys=False))
+            make_folder(cell_dir)
+            write_text(cell_dir / CELL_VALUES, dump_yaml(cell.values))
     return study_dir, cells
 
 
@@ -156,6 +157,9 @@ def run_study(
     ``stale_after``: seconds without a heartbeat after which a cell's lease is taken over.
     """
     backend = backend or LocalBackend()
+    if isinstance(backend, LocalBackend):  # a cluster's workers are sized by their limits
+        for cell in planned(study, scale, overrides, out)[1]:
+            check_fits([cell.config])
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
     backend.probe(study_dir)

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from sosrl.errors import ArtifactError
-from sosrl.experiment import load_config
 from sosrl.rundir.layout import CHECKPOINT, CONFIG, PACK_RECORD, read_pack_record
+from sosrl.rundir.read import read_run_config
 from sosrl.studies.config import Cell
 from sosrl.studies.lease import LEASE, STALE_AFTER, holder_alive, read_holder
 from sosrl.studies.task import greedy_score, task_seconds
@@ -143,4 +143,4 @@ def _episodes_done(cell: Cell, run_dir: Path, homes: dict[str, Path]) -> int:
 
 
 def _runs_of(run_dir: Path) -> int:
-    return load_config(str(run_dir / CONFIG)).train.runs
+    return read_run_config(run_dir / CONFIG).train.runs

@@ -23,7 +23,7 @@ import yaml
 
 from sosrl.envs.registry import get_task
 from sosrl.errors import InputError
-from sosrl.files import write_table, write_text
+from sosrl.files import make_folder, write_table, write_text
 from sosrl.rundir.evaluate import EvalConfig, evaluate_run
 from sosrl.rundir.layout import (
     CHECKPOINT,
@@ -116,7 +116,7 @@ def run_unit(task: UnitTask) -> UnitResult:
         # hold a lease the other waits for.
         leases = []
         for run_dir in sorted(dirs):
-            run_dir.mkdir(parents=True, exist_ok=True)
+            make_folder(run_dir)
             leases.append(held.enter_context(Lease(run_dir, stale_after=task.stale_after)))
         started = time.perf_counter()  # the work, not the wait for a lease
         worked = [cell_state(d) != "done" for d in dirs]
@@ -125,7 +125,7 @@ def run_unit(task: UnitTask) -> UnitResult:
         for run_dir in dirs:
             if not (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
                 rows = evaluate_run(run_dir, task.eval)
-                (run_dir / EVAL).mkdir(exist_ok=True)
+                make_folder(run_dir / EVAL)
                 write_table(rows, run_dir / EVAL / EVAL_TABLE)
         lost = [lease.path.parent.name for lease in leases if lease.lost]
     cells = tuple(
@@ -160,7 +160,7 @@ def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
         if not (run_dir / CONFIG).is_file():  # the folder holds only the cell's grid values
             write_config(cell.config, run_dir)
     if len(cells) > 1:
-        home.mkdir(parents=True, exist_ok=True)
+        make_folder(home)
         runs = [f"../../cells/{c.id}" for c in cells]
         write_text(home / PACK_RECORD, yaml.safe_dump({"runs": runs}))
     members = [(c.config, d) for c, d in zip(cells, dirs, strict=True)]

@@ -14,19 +14,56 @@ and contain only tensors, numbers, strings and containers of them, so they load 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
 from tensordict import TensorDict
 
+from sosrl.config import to_dict
 from sosrl.errors import LOAD_ERRORS, ArtifactError
 from sosrl.files import save_torch
 from sosrl.torchrl_compat import collector_next_input
+from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.learner import Learner
 
-FORMAT = "sosrl.checkpoint/4"
-"""Version 4: the replay memories' filled rows only, random streams' counts in place of
-generator states, every cell of a pack's evaluations and end."""
+FORMAT = "sosrl.checkpoint/5"
+"""Version 5: the configs it was trained under (version 4: the replay memories' filled rows
+only, random streams' counts in place of generator states, every cell of a pack's evaluations
+and end)."""
+
+KEYS = (
+    "format",
+    "configs",
+    "env_steps",
+    "loss",
+    "final",
+    "optim",
+    "explore",
+    "target_counter",
+    "buffer",
+    "env",
+    "carrier",
+    "carrier_keys",
+    "log",
+    "log_since",
+    "evaluations",
+    "finished_at",
+)
+"""What every checkpoint holds (:func:`read_checkpoint` refuses a file that lacks any)."""
+
+PLACEMENT = ("out_dir", "name")
+"""``train`` fields that say where a run lies, not what it trains: a run directory (or a
+study) moved elsewhere resumes."""
+
+
+def trained_config(cfg: ExperimentConfig) -> dict[str, Any]:
+    """Plain data of what ``cfg`` trains: its whole config but where it lies."""
+    data = to_dict(cfg)
+    for key in PLACEMENT:
+        data["train"].pop(key)
+    return data
 
 
 def save_checkpoint(learner: Learner, path: str | Path) -> Path:
@@ -34,6 +71,7 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
     carrier = collector_next_input(learner.collector)  # the data of the next policy call
     state = {
         "format": FORMAT,
+        "configs": [trained_config(cfg) for cfg in learner.pack.cells],
         "env_steps": learner.env_steps,
         "loss": learner.loss.state_dict(),  # online and target networks
         "final": learner.final.state_dict(),
@@ -76,7 +114,53 @@ def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
                 f"this one reads {FORMAT}",
             )
         raise ArtifactError(path, f"not a sosrl checkpoint (format {FORMAT} expected)")
+    missing = [k for k in KEYS if k not in state]
+    if missing:
+        raise ArtifactError(path, f"not a whole sosrl checkpoint: it lacks {', '.join(missing)}")
     return state
+
+
+def check_belongs(path: str | Path, configs: Sequence[ExperimentConfig]) -> int:
+    """Refuse to resume the checkpoint ``path`` under ``configs`` (a run's config, or a pack's
+    cells') unless it was trained under exactly those: an
+    :class:`~sosrl.errors.ArtifactError` naming the keys that differ (seed, task, sizes and
+    hyper-parameters alike) and both values. Returns the checkpoint's step. Memory-mapped, so
+    the replay memories are not read: a cheap check before a resume opens anything for
+    writing."""
+    state = read_checkpoint(path, mmap=True)
+    saved = state["configs"]
+    if not isinstance(saved, list) or len(saved) != len(configs):
+        count = len(saved) if isinstance(saved, list) else "no"
+        raise ArtifactError(path, f"holds {count} cells' configs, not {len(configs)}")
+    for i, (old, cfg) in enumerate(zip(saved, configs, strict=True)):
+        changed = _differences(old, trained_config(cfg))
+        if changed:
+            cell = f" (cell {i})" if len(configs) > 1 else ""
+            shown = ", ".join(f"{k} {a!r} -> {b!r}" for k, a, b in changed[:6])
+            more = f" and {len(changed) - 6} more" if len(changed) > 6 else ""
+            raise ArtifactError(
+                path,
+                f"was trained under another config than config.yaml's{cell}: {shown}{more}; "
+                "restore config.yaml, or start a new run",
+            )
+    try:
+        return int(state["env_steps"])
+    except (TypeError, ValueError):
+        raise ArtifactError(path, "checkpoint without a step count") from None
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """The dotted keys whose values differ between two plain configs, with both values."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in dict.fromkeys([*a, *b]):
+            name = f"{prefix}{key}"
+            if key not in a or key not in b:
+                out.append((name, a.get(key, "(none)"), b.get(key, "(none)")))
+            else:
+                out.extend(_differences(a[key], b[key], f"{name}."))
+        return out
+    return [] if a == b else [(prefix.rstrip("."), a, b)]
 
 
 def checkpoint_step(path: str | Path) -> int:
@@ -103,22 +187,29 @@ def load_checkpoint(learner: Learner, path: str | Path) -> None:
         learner.buffer.load_state_dict(state["buffer"])  # copied into the storage's device
         learner.env.load_checkpoint_state(state["env"])
         learner.log.load_state_dict(state["log"])
+        learner.target.counter = int(state["target_counter"])
+        learner.env_steps = int(state["env_steps"])
+        learner.log_since = state["log_since"]
+        evaluations = state["evaluations"]
+        if len(evaluations) != len(learner.pack.cells):
+            raise ValueError(
+                f"{len(evaluations)} cells' evaluations, not {len(learner.pack.cells)}"
+            )
+        learner.evaluations = [[dict(e) for e in cell] for cell in evaluations]
+        learner.finished_at = [None if s < 0 else int(s) for s in state["finished_at"]]
+        carrier = collector_next_input(learner.collector)
+        saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
+        for key in state["carrier_keys"]:
+            key = tuple(key) if len(key) > 1 else key[0]
+            carrier.set(key, saved.get(key).to(device))
     except torch.OutOfMemoryError:
         raise  # not the file's fault
-    except (RuntimeError, KeyError, ValueError) as err:  # shapes or keys of another config
-        raise ArtifactError(path, f"does not fit this config ({err})") from None
-    learner.target.counter = int(state["target_counter"])
-    learner.env_steps = int(state["env_steps"])
-    learner.log_since = state["log_since"]
-    evaluations = state["evaluations"]
-    if len(evaluations) != len(learner.pack.cells):
+    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as err:
+        # shapes, keys or types of another config, or an edited file; the message on one line
+        # (torch's and tensordict's shape errors go on to print every tensor)
+        lines = str(err).strip().splitlines() or [type(err).__name__]
+        detail = lines[0].removesuffix("TensorDict(").strip()
+        detail = detail if len(detail) <= 160 else detail[:160] + " …"
         raise ArtifactError(
-            path, f"holds {len(evaluations)} cells' evaluations, not {len(learner.pack.cells)}"
-        )
-    learner.evaluations = [[dict(e) for e in cell] for cell in evaluations]
-    learner.finished_at = [None if s < 0 else int(s) for s in state["finished_at"]]
-    carrier = collector_next_input(learner.collector)
-    saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
-    for key in state["carrier_keys"]:
-        key = tuple(key) if len(key) > 1 else key[0]
-        carrier.set(key, saved.get(key).to(device))
+            path, f"does not fit the trainer this config builds: {detail or type(err).__name__}"
+        ) from None

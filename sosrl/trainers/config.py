@@ -98,6 +98,13 @@ class TrainConfig:
         for field in ("eps_init", "eps_end"):
             value = getattr(self, field)
             check(0.0 <= value <= 1.0, f"{p}{field}", value, "must lie in [0, 1]")
+        # SPEC §1: ε falls (or stays); TorchRL's annealing refuses a rising one at build time.
+        check(
+            self.eps_end <= self.eps_init,
+            f"{p}eps_end",
+            self.eps_end,
+            f"must not exceed eps_init ({self.eps_init}): ε anneals downwards",
+        )
         check_device(self.device, f"{p}device")
         for field in ("checkpoint_every", "eval_every"):
             value = getattr(self, field)

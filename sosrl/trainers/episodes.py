@@ -8,12 +8,15 @@ compressed ``.npz`` file.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
 from sosrl.envs.step import Outcome
+from sosrl.errors import ArtifactError
 from sosrl.files import save_npz
 from sosrl.statistics import standard_error
 
@@ -160,3 +163,35 @@ class EpisodeLog:
             **{f"reward_{k}": v.numpy() for k, v in self.terms.items()},
         }
         return save_npz(path, arrays)
+
+
+EPISODE_ARRAYS = ("returns", "lengths", "outcomes", "count")
+"""The arrays every episode log file holds, beside one ``reward_<term>`` per reward term."""
+
+
+def load_episodes(path: str | Path, runs: int | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an episode log file (:meth:`EpisodeLog.save`): ``returns``,
+    ``lengths``, ``outcomes`` and each ``reward_<term>`` ``[runs, episodes]``, ``count``
+    ``[runs]``; with ``runs``, checked to hold that many runs.
+
+    Raises:
+        ArtifactError: naming the file, when it is missing, truncated, not such a log (pickled
+            objects are refused, never loaded), or its arrays disagree in shape.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as err:
+        raise ArtifactError(path, f"not a readable episode log ({type(err).__name__})") from None
+    missing = [k for k in EPISODE_ARRAYS if k not in arrays]
+    if missing:
+        raise ArtifactError(path, f"not a whole episode log: it lacks {', '.join(missing)}")
+    shape = arrays["returns"].shape
+    for name, array in arrays.items():
+        wanted = shape[:1] if name == "count" else shape
+        if len(shape) != 2 or array.shape != wanted:
+            raise ArtifactError(path, f"{name} has shape {array.shape}, not {wanted}")
+    if runs is not None and shape[0] != runs:
+        raise ArtifactError(path, f"holds {shape[0]} runs, where the run's config has {runs}")
+    return arrays

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
+from sosrl.config import ConfigError
 from sosrl.envs.registry import make_env
 from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.replay import transition_width
@@ -29,6 +31,13 @@ REPLAY_COPIES = 2
 
 def bytes_per_run(cfg: ExperimentConfig) -> int:
     """The memory one run of ``cfg`` needs, in bytes (an estimate, on the high side)."""
+    return sum(memory_parts(cfg).values())
+
+
+def memory_parts(cfg: ExperimentConfig) -> dict[str, int]:
+    """:func:`bytes_per_run` by the field that sizes each part: ``train.buffer_size`` (the
+    replay memories), ``train.hidden`` (the networks) and ``train.episodes`` (the episode
+    log)."""
     env = make_env(cfg.task, 1, cfg.n_agents, cfg.env)  # one world: the sizes from its specs
     features = env.observation_spec["agents", "observation"].shape[-1]
     actions = int(env.full_action_spec["agents", "action"].space.n)
@@ -39,7 +48,53 @@ def bytes_per_run(cfg: ExperimentConfig) -> int:
     params = sum(a * b + b for a, b in itertools.pairwise(sizes))
     networks = agents * params * FLOAT * NETWORK_COPIES
     log = tc.episodes * ((1 + components) * FLOAT + 4 + 1)  # values, length, outcome
-    return replay + networks + log
+    return {"train.buffer_size": replay, "train.hidden": networks, "train.episodes": log}
+
+
+def check_fits(configs: Sequence[ExperimentConfig]) -> None:
+    """Refuse, before anything is built, a training of ``configs`` (one, or a pack's cells)
+    whose estimated memory exceeds what the machine (or its CUDA device) has available: a
+    :class:`~sosrl.errors.ConfigError` naming the field that sizes the largest part."""
+    parts: dict[str, int] = {}
+    for cfg in configs:
+        for field, size in memory_parts(cfg).items():
+            parts[field] = parts.get(field, 0) + size * cfg.train.runs
+    need, have = sum(parts.values()), available_bytes(configs[0].train.device)
+    if need <= have:
+        return
+    runs = sum(cfg.train.runs for cfg in configs)
+    one_run = max(bytes_per_run(cfg) for cfg in configs)
+    # Too many runs, or runs too large: name what the user would change.
+    field = "train.runs" if one_run * 10 <= have else max(parts, key=parts.__getitem__)
+    value = {
+        "train.runs": runs,
+        "train.buffer_size": configs[0].train.buffer_size,
+        "train.hidden": list(configs[0].train.hidden),
+        "train.episodes": configs[0].train.episodes,
+    }[field]
+    what = ", ".join(f"{_NAMES[k]} {_size(v)}" for k, v in parts.items())
+    raise ConfigError(
+        field,
+        value,
+        f"a training of {runs} runs needs about {_size(need)} ({what}), more than the "
+        f"{_size(have)} available on {configs[0].train.device}"
+        + (f"; about {have // one_run:,} runs fit" if field == "train.runs" else ""),
+    )
+
+
+_NAMES = {
+    "train.buffer_size": "replay memories",
+    "train.hidden": "networks",
+    "train.episodes": "episode log",
+}
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024:
+            return f"{n:,.0f} {unit}" if unit == "B" else f"{n:,.1f} {unit}"
+        n /= 1024
+    return f"{n:,.1f} TiB"
 
 
 def available_bytes(device: str = "cpu") -> int:

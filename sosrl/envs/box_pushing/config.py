@@ -105,28 +105,59 @@ class BoxPushingConfig:
         self._validate_start(p)
 
     def _validate_start(self, p: str) -> None:
-        """The start pose must be free: inside the walls, off the obstacles, short of the goal."""
-        x, y, deg = self.box_start
-        a, b = self.half_extents
-        c, s = abs(math.cos(math.radians(deg))), abs(math.sin(math.radians(deg)))
-        reach_x, reach_y = a * c + b * s, a * s + b * c  # half-size of the bounding box
-        width, height = self.world_size
+        """The start pose must be free: inside the walls, off the obstacles, short of the goal
+        line, with the goal point ahead of the box."""
+        x = self.box_start[0]
+        reach_x, _ = self._reach()
         field = f"{p}box_start"
-        check(
-            reach_x < x < width - reach_x and reach_y < y < height - reach_y,
-            field,
-            self.box_start,
-            "the box must start clear of the walls",
-        )
+        for name, gap in self._start_gaps():
+            check(gap > 0, field, self.box_start, f"the box must start clear of {name}")
         check(
             x + reach_x < self.goal_line_x,
             field,
             self.box_start,
             "the box must start short of the goal line",
         )
+        # The distance reward pulls the box centre towards the goal point; one behind the box
+        # would reward pushing it away from the goal line (SPEC §2).
+        check(
+            self.goal[0] > x + reach_x,
+            f"{p}goal",
+            self.goal,
+            f"must lie ahead of the box (x beyond its start's front edge, {x + reach_x:g})",
+        )
+
+    def _reach(self) -> tuple[float, float]:
+        """Half-width and half-height of the start box's axis-aligned bounding box."""
+        _, _, deg = self.box_start
+        a, b = self.half_extents
+        c, s = abs(math.cos(math.radians(deg))), abs(math.sin(math.radians(deg)))
+        return a * c + b * s, a * s + b * c
+
+    def _start_gaps(self) -> list[tuple[str, float]]:
+        """Each wall's and obstacle's distance from the box outline at its start pose, px."""
+        x, y, deg = self.box_start
+        a, b = self.half_extents
+        reach_x, reach_y = self._reach()
+        width, height = self.world_size
+        gaps = [
+            ("the walls", min(x - reach_x, width - x - reach_x, y - reach_y, height - y - reach_y))
+        ]
         cos, sin = math.cos(math.radians(deg)), math.sin(math.radians(deg))
         for i, (ox, oy, r) in enumerate(self.obstacles):
             lx = cos * (ox - x) + sin * (oy - y)
             ly = -sin * (ox - x) + cos * (oy - y)
             dist = math.hypot(max(abs(lx) - a, 0.0), max(abs(ly) - b, 0.0))
-            check(dist > r, field, self.box_start, f"the box must start clear of obstacles[{i}]")
+            gaps.append((f"obstacles[{i}]", dist - r))
+        return gaps
+
+    def largest_team(self) -> int | None:
+        """The largest team this layout holds (None: any): a team whose random pushes — ε = 1
+        at the start of training, each push one of the six of SPEC §2 with mean zero — move
+        the box √N · push_distance in a step, typically, must move it less than the gap between
+        its start and the nearest wall or obstacle; a larger one ends nearly every episode in
+        a collision at its first step."""
+        if self.push_distance == 0:
+            return None
+        gap = min(g for _, g in self._start_gaps())
+        return max(1, math.ceil((gap / self.push_distance) ** 2) - 1)

@@ -121,6 +121,22 @@ class SelfAssemblyConfig:
             "it would end every episode at its first step",
         )
 
+    def largest_team(self) -> int | None:
+        """The largest team this layout holds (None: any): random pushes of a team of N — ε = 1
+        at the start of training — give the box, typically, √N pushes' velocity (SPEC §3:
+        Δv = J/m each); in its first step it must travel less than the gap between its start
+        and the nearest wall or the target, or nearly every episode ends there."""
+        reach = self.impulse / self.mass * self.step_time  # one push's travel in one step
+        if reach == 0:
+            return None
+        x, y, deg = self.box_start
+        c, s = abs(math.cos(math.radians(deg))), abs(math.sin(math.radians(deg)))
+        a, b = self.half_extents
+        rx, ry = a * c + b * s, a * s + b * c
+        width, height = self.world_size
+        gap = min(x - rx, width - x - rx, y - ry, height - y - ry, self._start_gap())
+        return max(1, math.ceil((gap / reach) ** 2) - 1)
+
     def _start_gap(self) -> float:
         """How far the box at ``box_start`` is from touching the target (SPEC §3 geometry)."""
         x, y, deg = self.box_start
