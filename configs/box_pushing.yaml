@@ -5,10 +5,9 @@ seed: 0
 env:
   world_size: [600, 480]
   box_size: [225, 90]
-  box_start: [130, 240, 90]        # x, y, angle in degrees [ours]
-  obstacles: [[330, 240, 10]]      # discs (x, y, r) [ours]
-  goal: [520, 240]                 # [ours]
-  goal_line_x: 520                 # [ours]
+  layout: default                  # box_start [130, 240, 90] (x, y, degrees), obstacles
+                                   # [[330, 240, 10]] (discs x, y, r), goal [520, 240],
+                                   # goal_line_x 520 [ours]; or two_obstacles, gap, rotated
   sensor_range: 150
   push_distance: 5
   push_rotation: 5                 # degrees

@@ -73,7 +73,8 @@ def build(data: dict[str, Any]) -> ExperimentConfig:
         # box-pushing's; anything else is from_dict's to reject, by name.
         data["train"] = {**TASKS[task].train_defaults, **(train or {})}
     cfg = from_dict(ExperimentConfig, data)
-    env = from_dict(get_task(cfg.task).config_cls, env_data, prefix="env")
+    task = get_task(cfg.task)
+    env = from_dict(task.config_cls, task.env_defaults(env_data), prefix="env")
     if getattr(env, "backend", "torch") == "pymunk" and cfg.train.device != "cpu":
         reason = f"the pymunk back-end runs on the CPU only (train.device is {cfg.train.device})"
         raise ConfigError("env.backend", env.backend, reason)

@@ -1,5 +1,6 @@
 """Studies and reports: a tiny study end to end, resume, bad configs, the magic team size."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -216,6 +217,8 @@ def test_study_presets_plan():
         "self_assembly_team_sizes",
         "self_assembly_w_f",
         "self_assembly_transfer",
+        "box_pushing_complexity",
+        "box_pushing_complexity_layouts",
     ):
         study = load_study(name)
         quick, paper = plan(study, "quick", []), plan(study, "paper", [])
@@ -226,6 +229,29 @@ def test_study_presets_plan():
     sa = plan(load_study("self_assembly_team_sizes"), "paper", [])
     assert [c.config.n_agents for c in sa] == list(range(4, 41, 4))
     assert len(plan(load_study("self_assembly_w_f"), "paper", [])) == 25
+    complexity = plan(load_study("box_pushing_complexity"), "paper", [])
+    assert {c.config.env.push_threshold for c in complexity} == {0.0, 1.0, 2.0, 3.0}
+    assert len(complexity) == 40
+    layouts = plan(load_study("box_pushing_complexity_layouts"), "paper", [])
+    assert {c.config.env.layout for c in layouts} == {"default", "two_obstacles", "gap", "rotated"}
+
+
+def test_a_complexity_study_reports_the_magic_team_size_against_k(tmp_path):
+    study = {
+        "name": "heavy",
+        "grid": {"env.push_threshold": [0, 2], "n_agents": [1, 3]},
+        "overrides": {**EASY_STUDY_LAYOUT, "train.runs": 2, "train.episodes": 6},
+        "eval": {"noise": [0.1], "sets": 2, "episodes": 2},
+    }
+    out = tmp_path / "out"
+    assert main(["study", write(tmp_path, study), "--out", str(out), "--no-progress"]) == 0
+    assert main(["report", str(out / "heavy-quick")]) == 0
+    report = out / "heavy-quick" / "report"
+    assert (report / "magic_vs_push_threshold.png").stat().st_size > 0
+    assert (report / "quality_vs_team_size.png").stat().st_size > 0  # a curve per k
+    magic = json.loads((report / "magic_team_size.json").read_text())
+    assert sorted(magic) == ["push_threshold = 0", "push_threshold = 2"]
+    assert "magic_vs_push_threshold.png" in (report / "report.md").read_text()
 
 
 def test_learning_curves_band_the_sem_of_the_smoothed_mean():

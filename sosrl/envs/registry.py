@@ -12,6 +12,7 @@ from torchrl.envs import EnvBase
 
 from sosrl.config import ConfigError
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.box_pushing.layouts import with_layout
 from sosrl.envs.box_pushing.render import render_trace as box_pushing_trace
 from sosrl.envs.self_assembly import SelfAssemblyConfig, SelfAssemblyEnv
 from sosrl.envs.self_assembly.render import render_trace as self_assembly_trace
@@ -38,6 +39,9 @@ class Task:
     train_defaults: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     """The paper's training values of this task where they differ from ``TrainConfig``'s
     defaults (box-pushing's), for the keys a config leaves out (SPEC §1's table)."""
+    env_defaults: Callable[[Any], Any] = field(default=lambda data: data)
+    """The ``env`` section's data with the values its named layout gives the keys it leaves
+    out (box-pushing's ``env.layout``); the data as it is for a task without layouts."""
 
 
 def _box_pushing_score(result: Any) -> torch.Tensor:
@@ -58,6 +62,7 @@ TASKS: dict[str, Task] = {
         transfer_from_successful=True,
         render_trace=box_pushing_trace,
         test_sets=50,
+        env_defaults=with_layout,
     ),
     "self_assembly": Task(
         name="self_assembly",

@@ -18,7 +18,7 @@ from sosrl.config import check
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.rundir.read import greedy_scores, greedy_success, read_run
 from sosrl.statistics import standard_error
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.trainers.config import ExperimentConfig, episode_env
 
 
 @dataclass(frozen=True)
@@ -92,15 +92,16 @@ def evaluate_run(
     sizes: Sequence[int] = spec.team_sizes or (cfg.n_agents,)
     for p in spec.noise:
         for n_test in sizes:
+            env_cfg = episode_env(cfg, n_test)  # the time limit of a team of n_test
             result = transfer_test(
                 cfg.task,
-                cfg.env,
+                env_cfg,
                 networks,
                 runs,
                 n_test,
                 spec.episodes,
                 p,
-                cfg.env.max_steps,
+                env_cfg.max_steps,
                 seed=seed,
                 device=device,
             )

@@ -115,6 +115,37 @@ def score_against(
     return fig
 
 
+def magic_against(
+    cells: Sequence[CellData], magic: dict[str, dict[str, Any]], key: str, xlabel: str
+):
+    """The magic team size (with its 95 % bootstrap interval) and its score against the grid
+    key ``key`` (task complexity: ``env.push_threshold``, ``env.layout``); None unless the grid
+    has team sizes and ``key`` alone besides."""
+    if set(cells[0].values) != {"n_agents", key} or len(magic) < 2:
+        return None
+    value_of = {label(c.values, "n_agents"): c.values[key] for c in cells}
+    points = sorted(((value_of[text], m) for text, m in magic.items()), key=lambda p: p[0])
+    xs = [x if isinstance(x, (int, float)) else str(x) for x, _ in points]
+    size = [m["team_size"] for _, m in points]
+    low = [m["team_size"] - m["size_interval_95"][0] for _, m in points]
+    high = [m["size_interval_95"][1] - m["team_size"] for _, m in points]
+    fig, (left, right) = pyplot().subplots(1, 2, figsize=(10, 4.2))
+    left.errorbar(xs, size, yerr=[low, high], marker="o", capsize=4)
+    left.set(xlabel=xlabel, ylabel="magic team size (95 % bootstrap interval)")
+    left.set_title("Magic team size vs task complexity")
+    score = [m["score"] for _, m in points]
+    s_low = [m["score"] - m["score_interval_95"][0] for _, m in points]
+    s_high = [m["score_interval_95"][1] - m["score"] for _, m in points]
+    right.errorbar(xs, score, yerr=[s_low, s_high], marker="s", capsize=4, color="tab:green")
+    right.set(xlabel=xlabel, ylabel="its greedy score (95 % interval)", ylim=(-5, 105))
+    right.set_title("Best score vs task complexity")
+    left.yaxis.get_major_locator().set_params(integer=True)  # team sizes are whole
+    if all(isinstance(x, (int, float)) for x in xs):
+        for ax in (left, right):
+            ax.set_xticks(xs)
+    return fig
+
+
 def transfer_curves(rows: Sequence[dict], group_of: dict[str, str], noise: float):
     """Transfer score against #Ts, one line per #Tr (and group of cells), at noise ``noise``;
     ``rows`` are the transfer rows at that noise, each with its ``cell``."""

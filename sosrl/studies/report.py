@@ -44,7 +44,7 @@ def make_report(study_dir: Path) -> Path:
         picture = (best.run_dir / TRAJECTORY).read_bytes()
         atomic_write(out / TRAJECTORY, lambda f: f.write(picture))
         trajectory = (TRAJECTORY, f"Greedy trajectory ({best.id})")
-    shown = _save_figures(study_dir, out, draw(cells, rows, transfer), trajectory)
+    shown = _save_figures(study_dir, out, draw(cells, rows, transfer, magic), trajectory)
     write_table(rows, out / "cells")
     if transfer:
         write_table(transfer, out / "transfer")
@@ -98,8 +98,19 @@ SCORE_VIEWS = (
 """Greedy score against a grid key: (key, x label, title, file, caption)."""
 
 
+COMPLEXITY_VIEWS = (
+    ("env.push_threshold", "push threshold k (pushes of static friction)",
+     "magic_vs_push_threshold.png"),
+    ("env.layout", "layout", "magic_vs_layout.png"),
+)  # fmt: skip
+"""Task complexity against which the magic team size is drawn: (key, x label, file)."""
+
+
 def draw(
-    cells: Sequence[CellData], rows: Sequence[dict], transfer: Sequence[dict]
+    cells: Sequence[CellData],
+    rows: Sequence[dict],
+    transfer: Sequence[dict],
+    magic: dict[str, dict[str, Any]] | None = None,
 ) -> Iterator[tuple[str, str, Any]]:
     """Every figure the study allows, in the report's order: ``(file name, caption, Figure)``."""
     yield "learning_curves.png", "Learning curves", figures.learning_curves(cells)
@@ -113,6 +124,10 @@ def draw(
     for key, xlabel, title, name, caption in SCORE_VIEWS:
         if key in cells[0].values:
             yield name, caption, figures.score_against(cells, by_cell, key, xlabel, title)
+    for key, xlabel, name in COMPLEXITY_VIEWS if magic else ():
+        fig = figures.magic_against(cells, magic, key, xlabel)
+        if fig is not None:
+            yield name, "Magic team size vs task complexity", fig
     if not transfer:
         return
     group_of = {c.id: figures.label(c.values, "n_agents") for c in cells}

@@ -24,6 +24,7 @@ from sosrl.rundir.layout import (
     read_pack_record,
 )
 from sosrl.studies.config import Cell
+from sosrl.trainers.config import episode_env
 from sosrl.trainers.memory import bytes_per_run, runs_that_fit
 from sosrl.trainers.pack import group_into_packs
 
@@ -49,7 +50,8 @@ def cell_cost(cell: Cell) -> int:
     cfg = cell.config
     hidden = cfg.train.hidden
     weights = sum(hidden) + sum(a * b for a, b in itertools.pairwise(hidden))
-    return cfg.train.runs * cfg.train.episodes * cfg.env.max_steps * cfg.n_agents * weights
+    steps = episode_env(cfg).max_steps
+    return cfg.train.runs * cfg.train.episodes * steps * cfg.n_agents * weights
 
 
 def unit_cost(unit: Sequence[Cell]) -> int:

@@ -42,6 +42,12 @@ class TrainConfig:
     """Env steps over which ε falls linearly from eps_init to eps_end."""
     target_update: int = 200
     """Env steps between hard copies of each network into its target."""
+    step_unit: Literal["env", "agent"] = "env"
+    """What ``eps_steps``, ``target_update`` and the env's ``max_steps`` count (SPEC §1, the
+    paper's ambiguous "training step"): ``env`` steps (one decision of every agent), or
+    ``agent`` decisions — "each time an agent chooses its action" — N of them per env step, so
+    that a team of N ends an episode after ``ceil(max_steps / N)`` env steps and anneals ε and
+    copies its targets N times as often per env step."""
     loss: Literal["l2", "smooth_l1"] = "l2"
     """Squared TD error (the paper's) or Huber."""
     double_dqn: bool = False
@@ -144,3 +150,20 @@ class ExperimentConfig:
         check(self.task in TASKS, "task", self.task, f"must be one of {sorted(TASKS)}")
         check(self.n_agents >= 1, "n_agents", self.n_agents, "must be an integer >= 1")
         check(self.seed >= 0, "seed", self.seed, "must be an integer >= 0")
+
+
+def in_env_steps(count: int, cfg: ExperimentConfig, n_agents: int | None = None) -> int:
+    """``count`` (of ``train.step_unit``) in env steps for a team of ``n_agents`` (default the
+    config's): itself for ``env``; ``ceil(count / N)`` for ``agent`` (at least 1)."""
+    if cfg.train.step_unit == "env":
+        return count
+    n = cfg.n_agents if n_agents is None else n_agents
+    return max(1, -(-count // n))
+
+
+def episode_env(cfg: ExperimentConfig, n_agents: int | None = None) -> Any:
+    """The env config a team of ``n_agents`` (default the config's) plays under: ``cfg.env``
+    with its time limit in env steps (:func:`in_env_steps`)."""
+    if cfg.train.step_unit == "env":
+        return cfg.env
+    return dataclasses.replace(cfg.env, max_steps=in_env_steps(cfg.env.max_steps, cfg, n_agents))

@@ -25,7 +25,7 @@ from sosrl.envs.registry import get_task, make_env
 from sosrl.evaluation.play import EpisodeResult, greedy_test
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.trainers.config import ExperimentConfig, episode_env
 
 
 @dataclass
@@ -49,8 +49,9 @@ def greedy_test_of(
 ) -> EpisodeResult:
     """The greedy test (SPEC §4) of ``networks`` (``R × N``, on ``device``): one episode of
     each run's team in a world of its own, the worlds' start seeded by ``seed``."""
-    env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, cfg.env, device=device, seed=seed)
-    return greedy_test(env, networks, cfg.env.max_steps)
+    env_cfg = episode_env(cfg)
+    env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, env_cfg, device=device, seed=seed)
+    return greedy_test(env, networks, env_cfg.max_steps)
 
 
 def cpu_copy(net: BatchedDuelingQNet) -> BatchedDuelingQNet:
@@ -101,15 +102,16 @@ class TransferHook:
         if not runs:  # no run's networks qualify yet: nothing is measured, not a score of 0
             return out
         for n in self.team_sizes:
+            env_cfg = episode_env(cfg, n)  # the time limit of a team of n
             r = transfer_test(
                 cfg.task,
-                cfg.env,
+                env_cfg,
                 nets,
                 runs,
                 n,
                 self.episodes,
                 self.noise,
-                cfg.env.max_steps,
+                env_cfg.max_steps,
                 seed=self.seed,
             )
             out[f"{prefix}/ts{n:02d}"] = r.mean

@@ -27,7 +27,7 @@ from sosrl.trainers.components import (
     make_target_updater,
     make_update,
 )
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.trainers.config import ExperimentConfig, episode_env, in_env_steps
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.pack import Pack
 from sosrl.trainers.replay import PerNetworkReplayBuffer, transition_width
@@ -81,7 +81,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         cfg.task,
         runs,
         agents,
-        cfg.env,
+        episode_env(cfg),
         device=tc.device,
         seed=cfg.seed,
         compile_step=tc.compile,
@@ -90,7 +90,8 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
     env.set_world_seeds(seeds)
     net = q_net_for_env(env, tc.hidden, seeds=seeds)
     actor = q_actor(net, env.full_action_spec)
-    explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, tc.eps_steps, seeds)
+    eps_steps = in_env_steps(tc.eps_steps, cfg)  # SPEC §1: train.step_unit
+    explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, eps_steps, seeds)
     # With compile, the collector acts through the compiled networks (the same parameters);
     # the loss evaluates the plain module, inside its own compiled graph.
     acting = q_actor(CompiledActing(net), env.full_action_spec) if tc.compile else actor
@@ -124,7 +125,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         if k.startswith("reward_")
     )
     log = EpisodeLog(runs, tc.episodes, components)
-    target = make_target_updater(loss, tc.target_update)
+    target = make_target_updater(loss, in_env_steps(tc.target_update, cfg))
     optim = make_optimizer(net, tc.lr)
     return Learner(
         env=env,

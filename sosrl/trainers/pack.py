@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sosrl.streams import run_seeds
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.trainers.config import ExperimentConfig, episode_env
 
 
 def can_pack(cfg: ExperimentConfig) -> bool:
@@ -100,8 +100,9 @@ class Pack:
         return [s for c in self.cells for s in run_seeds(c.seed, c.train.runs)]
 
     def world_configs(self) -> list[Any]:
-        """Every world's env config, cell after cell (the env's ``per_world``)."""
-        return [c.env for c in self.cells for _ in range(c.train.runs)]
+        """Every world's env config, cell after cell (the env's ``per_world``; the time limit
+        in env steps, :func:`~sosrl.trainers.config.episode_env`)."""
+        return [episode_env(c) for c in self.cells for _ in range(c.train.runs)]
 
 
 def group_into_packs(cells: Sequence[ExperimentConfig], max_runs: int) -> list[list[int]]:

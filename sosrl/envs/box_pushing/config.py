@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 from sosrl.config import check
 
@@ -21,6 +21,9 @@ class BoxPushingConfig:
     Lengths are world pixels, angles degrees (converted to radians inside the env).
     """
 
+    layout: Literal["default", "two_obstacles", "gap", "rotated"] = "default"
+    """A named layout (:mod:`sosrl.envs.box_pushing.layouts`): its values fill ``box_start``,
+    ``obstacles``, ``goal`` and ``goal_line_x`` where the config leaves them out."""
     world_size: tuple[float, float] = (600.0, 480.0)
     """World width and height; the four edges are walls."""
     box_size: tuple[float, float] = (225.0, 90.0)
@@ -39,6 +42,13 @@ class BoxPushingConfig:
     """Translation of one push along its direction, px."""
     push_rotation: float = 5.0
     """Rotation of one push at a quarter point, degrees."""
+    push_threshold: float = 0.0
+    """k, a heavy box's static friction in pushes (SPEC §2): the box translates only by what
+    the step's net push exceeds k pushes' worth (``k · push_distance``), along the net push,
+    and turns only by what its net turn exceeds ``k · push_rotation``. 0: the paper's box."""
+    push_scaling: Literal["sum", "mean"] = "sum"
+    """How the team's pushes combine (SPEC §2): ``sum`` (the paper's: N pushes move the box N
+    times as far) or ``mean`` (averaged: a bigger team is not a faster one)."""
     substeps: int = 5
     """Interpolated poses per step on which contact and goal are tested (end pose included)."""
     weights: tuple[float, float, float, float] = (0.6, 0.1, 0.1, 0.2)
@@ -100,6 +110,19 @@ class BoxPushingConfig:
         check(
             self.push_distance >= 0, f"{p}push_distance", self.push_distance, "must be non-negative"
         )
+        check(
+            self.push_threshold >= 0,
+            f"{p}push_threshold",
+            self.push_threshold,
+            "must be non-negative (pushes of static friction)",
+        )
+        check(
+            self.push_scaling == "sum" or self.push_threshold < 1,
+            f"{p}push_threshold",
+            self.push_threshold,
+            "must be below 1 with push_scaling=mean: an averaged push is one push's worth at "
+            "most, so the box would never move",
+        )
         check(self.substeps >= 1, f"{p}substeps", self.substeps, "must be an integer >= 1")
         check(self.max_steps >= 1, f"{p}max_steps", self.max_steps, "must be an integer >= 1")
         self._validate_start(p)
@@ -157,7 +180,7 @@ class BoxPushingConfig:
         the box √N · push_distance in a step, typically, must move it less than the gap between
         its start and the nearest wall or obstacle; a larger one ends nearly every episode in
         a collision at its first step."""
-        if self.push_distance == 0:
-            return None
+        if self.push_distance == 0 or self.push_scaling == "mean":
+            return None  # a team moves the box one push's worth a step at most
         gap = min(g for _, g in self._start_gaps())
         return max(1, math.ceil((gap / self.push_distance) ** 2) - 1)

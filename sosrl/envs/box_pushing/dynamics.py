@@ -46,19 +46,29 @@ class BoxPushingParams:
     """``[3]`` start pose (x, y, radians)."""
     sectors: torch.Tensor
     """``[8, 3]``: :func:`~sosrl.envs.geometry.sector_matrix` of the eight sensor sectors."""
+    friction: tuple[float, float] = (0.0, 0.0)
+    """A heavy box's static friction: the net translation (px) and turn (rad) a step's pushes
+    must exceed to move it; (0, 0) for the paper's box."""
 
     @classmethod
     def from_config(
-        cls, cfg: BoxPushingConfig, device: torch.device | str, dtype: torch.dtype
+        cls,
+        cfg: BoxPushingConfig,
+        device: torch.device | str,
+        dtype: torch.dtype,
+        n_agents: int = 1,
     ) -> BoxPushingParams:
         def t(value) -> torch.Tensor:
             return torch.as_tensor(value, dtype=dtype, device=device)
 
-        turns = [s * math.radians(cfg.push_rotation) for s in PUSH_ROTATION_SIGNS]
+        # SPEC §2 push scaling: each push counts 1/N of itself when the team's are averaged.
+        share = 1.0 / n_agents if cfg.push_scaling == "mean" else 1.0
+        distance, turn = cfg.push_distance * share, math.radians(cfg.push_rotation) * share
         table = [
-            (dx * cfg.push_distance, dy * cfg.push_distance, turn)
-            for (dx, dy), turn in zip(PUSH_DIRECTIONS, turns, strict=True)
+            (dx * distance, dy * distance, sign * turn)
+            for (dx, dy), sign in zip(PUSH_DIRECTIONS, PUSH_ROTATION_SIGNS, strict=True)
         ]
+        k = cfg.push_threshold
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
         return cls(
@@ -72,6 +82,7 @@ class BoxPushingParams:
             world_size=cfg.world_size,
             start_pose=t((x, y, math.radians(deg))),
             sectors=sector_matrix(8, t(0.0)),
+            friction=(k * cfg.push_distance, k * math.radians(cfg.push_rotation)),
         )
 
 
@@ -90,15 +101,31 @@ class Path(NamedTuple):
 def step_motion(params: BoxPushingParams, pose: torch.Tensor, actions: torch.Tensor) -> Path:
     """Poses along one step from ``pose`` ``[E, 3]`` under ``actions`` ``[E, N]``.
 
-    SPEC §2: Δp = push_distance · R(θ_start) · Σ dir_k and Δθ = Σ rot_k, applied linearly over
-    the step; contact does not change the motion (the box's moment of inertia is large).
+    SPEC §2: Δp = push_distance · R(θ_start) · Σ dir_k and Δθ = Σ rot_k (each push a share 1/N
+    of itself with ``push_scaling: mean``; less a heavy box's static friction, see
+    :func:`static_friction`), applied linearly over the step; contact does not change the
+    motion (the box's moment of inertia is large).
     """
     local = pushes_total(actions, params.push_table)  # [E, 3] box frame
+    if params.friction != (0.0, 0.0):
+        local = static_friction(local, *params.friction)
     cos, sin = torch.cos(pose[:, 2]), torch.sin(pose[:, 2])
     dx = cos * local[:, 0] - sin * local[:, 1]
     dy = sin * local[:, 0] + cos * local[:, 1]
     f = params.substep_fractions  # [S, 1]
     return Path(pose[:, 0] + f * dx, pose[:, 1] + f * dy, pose[:, 2] + f * local[:, 2])
+
+
+def static_friction(local: torch.Tensor, move: float, turn: float) -> torch.Tensor:
+    """A heavy box's motion from the step's net push ``local`` ``[E, 3]`` (box-frame
+    translation, turn): SPEC §2, the translation shortened by ``move`` px along its own
+    direction and the turn brought ``turn`` rad towards zero, each zero where it does not
+    exceed its threshold. Opposite pushes cancel before the threshold applies."""
+    tx, ty, spin = local[:, 0], local[:, 1], local[:, 2]
+    size = torch.hypot(tx, ty)  # elementwise: a world's numbers do not depend on the others'
+    keep = torch.where(size > move, (size - move) / torch.where(size > 0, size, 1.0), 0.0)
+    spin = torch.where(spin.abs() > turn, spin - torch.sign(spin) * turn, 0.0)
+    return torch.stack((tx * keep, ty * keep, spin), dim=-1)
 
 
 def contact_along(params: BoxPushingParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:

@@ -30,6 +30,9 @@ class SelfAssemblyConfig:
     box_start: tuple[float, float, float] = (200.0, 400.0, 0.0)
     impulse: float = 1.0
     """N·s of one push, at the region's centre along the inward normal."""
+    push_scaling: Literal["sum", "mean"] = "sum"
+    """How the team's pushes combine (SPEC §3): ``sum`` (the paper's: every agent gives the box
+    its impulse) or ``mean`` (each gives impulse / N: a bigger team is not a stronger one)."""
     step_time: float = 1.0
     """Simulated seconds per step after the pushes."""
     substeps: int = 10
@@ -121,14 +124,18 @@ class SelfAssemblyConfig:
             "it would end every episode at its first step",
         )
 
+    def push_impulse(self, n_agents: int) -> float:
+        """The impulse of one agent's push in a team of ``n_agents`` (``push_scaling``)."""
+        return self.impulse / n_agents if self.push_scaling == "mean" else self.impulse
+
     def largest_team(self) -> int | None:
         """The largest team this layout holds (None: any): random pushes of a team of N — ε = 1
         at the start of training — give the box, typically, √N pushes' velocity (SPEC §3:
         Δv = J/m each); in its first step it must travel less than the gap between its start
         and the nearest wall or the target, or nearly every episode ends there."""
         reach = self.impulse / self.mass * self.step_time  # one push's travel in one step
-        if reach == 0:
-            return None
+        if reach == 0 or self.push_scaling == "mean":
+            return None  # a team gives the box one push's worth a step at most
         x, y, deg = self.box_start
         c, s = abs(math.cos(math.radians(deg))), abs(math.sin(math.radians(deg)))
         a, b = self.half_extents

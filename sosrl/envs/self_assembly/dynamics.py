@@ -48,10 +48,13 @@ class SelfAssemblyParams:
     start_pose: torch.Tensor
 
     @classmethod
-    def from_config(cls, cfg: SelfAssemblyConfig, device, dtype) -> SelfAssemblyParams:
+    def from_config(
+        cls, cfg: SelfAssemblyConfig, device, dtype, n_agents: int = 1
+    ) -> SelfAssemblyParams:
         def t(value) -> torch.Tensor:
             return torch.as_tensor(value, dtype=dtype, device=device)
 
+        impulse = cfg.push_impulse(n_agents)  # SPEC §3 push scaling
         a, b = cfg.half_extents
         rows = []
         for (ux, uy), (dx, dy) in zip(REGION_CENTRES, PUSH_DIRECTIONS, strict=True):
@@ -59,9 +62,9 @@ class SelfAssemblyParams:
             torque = rx * dy - ry * dx  # r × J per unit impulse
             rows.append(
                 (
-                    dx * cfg.impulse / cfg.mass,
-                    dy * cfg.impulse / cfg.mass,
-                    torque * cfg.impulse / cfg.moment,
+                    dx * impulse / cfg.mass,
+                    dy * impulse / cfg.mass,
+                    torque * impulse / cfg.moment,
                 )
             )
         times = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) * (

@@ -81,7 +81,7 @@ class SelfAssemblyEnv(WorldsEnv):
         worlds = world_configs(self.config, num_envs, per_world)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs, self.n_agents, self.dtype, self.backend = num_envs, n_agents, dtype, backend
-        self.params = SelfAssemblyParams.from_config(self.config, self.device, dtype)
+        self.params = SelfAssemblyParams.from_config(self.config, self.device, dtype, n_agents)
         self.rewards = SelfAssemblyRewards.of(worlds, self.device, dtype)
         self._make_specs(OBSERVATION_SIZE, COMPONENTS, bounded=False)
         e = num_envs
@@ -101,7 +101,7 @@ class SelfAssemblyEnv(WorldsEnv):
         self._finish = functools.partial(finish, self.params, self.config, self.rewards)
         self._worlds = None
         if backend == "pymunk":
-            self._worlds = PymunkWorlds(self.config, e)
+            self._worlds = PymunkWorlds(self.config, e, n_agents)
             self._worlds.set_state(
                 np.arange(e), self._pose.double().numpy(), self._velocity.double().numpy()
             )

@@ -106,7 +106,7 @@ class PymunkWorlds:
     """``num_envs`` self-assembly worlds in pymunk spaces of :data:`WORLDS_PER_SPACE` worlds
     each (float64, CPU)."""
 
-    def __init__(self, cfg: SelfAssemblyConfig, num_envs: int):
+    def __init__(self, cfg: SelfAssemblyConfig, num_envs: int, n_agents: int = 1):
         pm = _pymunk()
         from pymunk import batch
 
@@ -123,9 +123,8 @@ class PymunkWorlds:
         self._m_inv, self._i_inv = 1.0 / cfg.mass, 1.0 / moment
         a, b = cfg.half_extents
         self._regions = np.array([(ux * a, uy * b) for ux, uy in REGION_CENTRES])
-        self._pushes = np.array(
-            [(dx * cfg.impulse, dy * cfg.impulse) for dx, dy in PUSH_DIRECTIONS]
-        )
+        impulse = cfg.push_impulse(n_agents)  # SPEC §3 push scaling
+        self._pushes = np.array([(dx * impulse, dy * impulse) for dx, dy in PUSH_DIRECTIONS])
         self.spaces: list[pymunk.Space] = []
         for i in range(num_envs):
             if i % WORLDS_PER_SPACE == 0:
