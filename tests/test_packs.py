@@ -127,6 +127,24 @@ def test_sosrl_train_with_a_list_trains_every_value_as_if_alone(tmp_path, capsys
     assert "nothing to do" in capsys.readouterr().out
 
 
+def test_heavy_boxes_of_several_thresholds_train_as_one_each_as_if_alone(tmp_path):
+    argv = ["train", *SMALL, "train.episodes=3", f"train.out_dir={tmp_path}", "--no-progress"]
+    assert main([*argv, "env.push_threshold=[0,2]", "train.name=both"]) == 0
+    for k in (0, 2):
+        assert main([*argv, f"env.push_threshold={k}", f"train.name=alone{k}"]) == 0
+        packed, alone = tmp_path / "both" / f"env.push_threshold={k}", tmp_path / f"alone{k}"
+        for name in ("episodes.npz", "networks.pt", "summary.json"):
+            assert (packed / name).read_bytes() == (alone / name).read_bytes(), (k, name)
+    # The worlds of one env take their own threshold: two same pushes move only the light box.
+    light, heavy = BoxPushingConfig(), BoxPushingConfig(push_threshold=2.0)
+    env = BoxPushingEnv(2, 2, light, per_world=[light, heavy], seed=0)
+    td = env.reset()
+    start = td["info", "box_pose"].clone()
+    td.set(("agents", "action"), torch.full((2, 2), 2))
+    moved = env.step(td)["next", "info", "box_pose"] - start
+    assert moved[0].abs().sum() > 9 and torch.equal(moved[1], torch.zeros(3))
+
+
 def _scalars(tb) -> dict[str, list[tuple[int, str]]]:
     """What a TensorBoard folder holds: each training scalar's (step, value) points (not the
     speed, which is the machine's)."""

@@ -69,6 +69,7 @@ class BoxPushingConfig:
     """Append the distance to the goal (divided by the world diagonal) as a 10th input."""
 
     PER_WORLD: ClassVar[tuple[str, ...]] = (
+        "push_threshold",
         "weights",
         "w_f",
         "distance_scale",
@@ -78,7 +79,7 @@ class BoxPushingConfig:
         "max_steps",
     )
     """Fields that may differ between the worlds of one env (they change no tensor's shape):
-    the reward parameters and the time limit."""
+    the heavy box's threshold, the reward parameters and the time limit."""
 
     @property
     def half_extents(self) -> tuple[float, float]:

@@ -9,6 +9,7 @@ that every elementwise operation and every reduction over substeps runs on conti
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -46,9 +47,10 @@ class BoxPushingParams:
     """``[3]`` start pose (x, y, radians)."""
     sectors: torch.Tensor
     """``[8, 3]``: :func:`~sosrl.envs.geometry.sector_matrix` of the eight sensor sectors."""
-    friction: tuple[float, float] = (0.0, 0.0)
-    """A heavy box's static friction: the net translation (px) and turn (rad) a step's pushes
-    must exceed to move it; (0, 0) for the paper's box."""
+    friction: torch.Tensor | None = None
+    """``[E, 2]``: each world's heavy-box static friction, the net translation (px) and turn
+    (rad) a step's pushes must exceed to move it; None where every world has the paper's box
+    (``push_threshold`` may differ between worlds: a complexity study's cells train as one)."""
 
     @classmethod
     def from_config(
@@ -57,7 +59,11 @@ class BoxPushingParams:
         device: torch.device | str,
         dtype: torch.dtype,
         n_agents: int = 1,
+        worlds: Sequence[BoxPushingConfig] = (),
     ) -> BoxPushingParams:
+        """The constants of ``cfg``, for a team of ``n_agents``; ``worlds``, one config per
+        world, give each world's ``push_threshold`` (default: ``cfg``'s, for one world)."""
+
         def t(value) -> torch.Tensor:
             return torch.as_tensor(value, dtype=dtype, device=device)
 
@@ -68,7 +74,9 @@ class BoxPushingParams:
             (dx * distance, dy * distance, sign * turn)
             for (dx, dy), sign in zip(PUSH_DIRECTIONS, PUSH_ROTATION_SIGNS, strict=True)
         ]
-        k = cfg.push_threshold
+        thresholds = [c.push_threshold for c in (worlds or (cfg,))]
+        rad = math.radians(cfg.push_rotation)
+        friction = [(k * cfg.push_distance, k * rad) for k in thresholds]
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
         return cls(
@@ -82,7 +90,7 @@ class BoxPushingParams:
             world_size=cfg.world_size,
             start_pose=t((x, y, math.radians(deg))),
             sectors=sector_matrix(8, t(0.0)),
-            friction=(k * cfg.push_distance, k * math.radians(cfg.push_rotation)),
+            friction=t(friction) if any(thresholds) else None,
         )
 
 
@@ -107,8 +115,8 @@ def step_motion(params: BoxPushingParams, pose: torch.Tensor, actions: torch.Ten
     motion (the box's moment of inertia is large).
     """
     local = pushes_total(actions, params.push_table)  # [E, 3] box frame
-    if params.friction != (0.0, 0.0):
-        local = static_friction(local, *params.friction)
+    if params.friction is not None:
+        local = static_friction(local, params.friction)
     cos, sin = torch.cos(pose[:, 2]), torch.sin(pose[:, 2])
     dx = cos * local[:, 0] - sin * local[:, 1]
     dy = sin * local[:, 0] + cos * local[:, 1]
@@ -116,16 +124,22 @@ def step_motion(params: BoxPushingParams, pose: torch.Tensor, actions: torch.Ten
     return Path(pose[:, 0] + f * dx, pose[:, 1] + f * dy, pose[:, 2] + f * local[:, 2])
 
 
-def static_friction(local: torch.Tensor, move: float, turn: float) -> torch.Tensor:
+def static_friction(local: torch.Tensor, friction: torch.Tensor) -> torch.Tensor:
     """A heavy box's motion from the step's net push ``local`` ``[E, 3]`` (box-frame
-    translation, turn): SPEC §2, the translation shortened by ``move`` px along its own
-    direction and the turn brought ``turn`` rad towards zero, each zero where it does not
-    exceed its threshold. Opposite pushes cancel before the threshold applies."""
+    translation, turn) under each world's static friction ``friction`` ``[E, 2]`` (px, rad):
+    SPEC §2, the translation shortened by the first along its own direction and the turn
+    brought towards zero by the second, each zero where it does not exceed its threshold.
+    Opposite pushes cancel before the threshold applies; a world without friction keeps its
+    push exactly."""
     tx, ty, spin = local[:, 0], local[:, 1], local[:, 2]
+    move, turn = friction[:, 0], friction[:, 1]
     size = torch.hypot(tx, ty)  # elementwise: a world's numbers do not depend on the others'
     keep = torch.where(size > move, (size - move) / torch.where(size > 0, size, 1.0), 0.0)
-    spin = torch.where(spin.abs() > turn, spin - torch.sign(spin) * turn, 0.0)
-    return torch.stack((tx * keep, ty * keep, spin), dim=-1)
+    heavy = move > 0
+    tx, ty = torch.where(heavy, tx * keep, tx), torch.where(heavy, ty * keep, ty)
+    slowed = torch.where(spin.abs() > turn, spin - torch.sign(spin) * turn, 0.0)
+    spin = torch.where(turn > 0, slowed, spin)
+    return torch.stack((tx, ty, spin), dim=-1)
 
 
 def contact_along(params: BoxPushingParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:

@@ -82,7 +82,9 @@ class BoxPushingEnv(WorldsEnv):
         worlds = world_configs(self.config, num_envs, per_world)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.num_envs, self.n_agents, self.dtype = num_envs, n_agents, dtype
-        self.params = BoxPushingParams.from_config(self.config, self.device, dtype, n_agents)
+        self.params = BoxPushingParams.from_config(
+            self.config, self.device, dtype, n_agents, worlds
+        )
         self.rewards = BoxPushingRewards.of(worlds, self.device, dtype)
         self._make_specs(self.config.observation_size, COMPONENTS, bounded=True)
         self._pose = self.params.start_pose.expand(num_envs, 3).clone()
