@@ -236,6 +236,19 @@ def test_study_presets_plan():
     assert {c.config.env.layout for c in layouts} == {"default", "two_obstacles", "gap", "rotated"}
 
 
+def test_a_medium_scale_is_planned_where_a_study_defines_one(tmp_path):
+    plain = load_study(write(tmp_path, TINY))
+    with pytest.raises(ConfigError, match=r"^--scale: study 'tiny' defines no medium scale"):
+        plan(plain, "medium", [])
+    medium = load_study(
+        write(tmp_path, {**TINY, "scales": {"medium": {"overrides": {"train.runs": 16}}}})
+    )
+    cells = plan(medium, "medium", [])
+    assert [c.config.n_agents for c in cells] == [2, 3]  # the full grid
+    assert all(c.config.train.runs == 16 for c in cells)
+    assert all(c.config.train.runs == 2 for c in plan(medium, "quick", []))
+
+
 def test_a_complexity_study_reports_the_magic_team_size_against_k(tmp_path):
     study = {
         "name": "heavy",

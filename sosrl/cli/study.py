@@ -14,7 +14,7 @@ from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.files import check_folder
 from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
-from sosrl.studies.config import STUDY_RECORD, load_study
+from sosrl.studies.config import SCALES, STUDY_RECORD, load_study
 from sosrl.studies.lease import STALE_AFTER
 from sosrl.studies.runner import LocalBackend, StudyFailed, planned, run_study
 from sosrl.studies.status import format_status, study_status
@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     )
     p.add_argument("study", metavar="STUDY", help="study YAML or preset name")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="applied to every cell")
-    p.add_argument("--scale", default="quick", choices=("quick", "paper"))
+    p.add_argument("--scale", default="quick", choices=SCALES)
     p.add_argument("--out", default="studies", help="parent folder of the study directory")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true", help="no progress bars or cell lines")

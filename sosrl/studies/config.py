@@ -2,8 +2,10 @@
 
 A study YAML names a ``base`` config (preset or file), a ``grid`` of dotted keys and their values
 (the cells are the grid's cartesian product), ``overrides`` for every cell, one override set per
-``scale`` (``quick``: a few cells and runs that finish on 2 cores; ``paper``: the paper's runs and
-episodes), and the ``eval`` to run after each cell's training (SPEC §4–5).
+``scale`` (``quick``: a few cells and runs that finish on 2 cores; ``medium``, where a study
+defines one: the full grid with fewer runs and a budget at which the learning curves have
+flattened; ``paper``: the paper's runs and episodes), and the ``eval`` to run after each cell's
+training (SPEC §4–5).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ from sosrl.experiment import build, preset_dir, read_source, values_name
 from sosrl.rundir.evaluate import EvalConfig
 from sosrl.trainers.config import ExperimentConfig
 
+SCALES = ("quick", "medium", "paper")
+"""A study's scales; ``quick`` and ``paper`` always exist (the study's own values where it gives
+none), ``medium`` only where the study defines it."""
 STUDY_RECORD = "study.yaml"
 """In a study directory: the study, scale and overrides it was started with."""
 CELL_VALUES = "cell.yaml"
@@ -70,9 +75,7 @@ class StudyConfig:
                 "values must differ",
             )
         for name, scale in self.scales.items():
-            check(
-                name in ("quick", "paper"), f"scales.{name}", name, "scales are 'quick' and 'paper'"
-            )
+            check(name in SCALES, f"scales.{name}", name, f"scales are {list(SCALES)}")
             for key in scale.grid:
                 check(
                     key in self.grid,
@@ -119,8 +122,12 @@ def cell_id(values: dict[str, Any]) -> str:
 
 def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
     """Every cell's resolved config; any invalid value fails here, naming the cell."""
-    if scale not in ("quick", "paper"):
-        raise ConfigError("--scale", scale, "must be quick or paper")
+    if scale not in SCALES:
+        raise ConfigError("--scale", scale, f"must be one of {list(SCALES)}")
+    if scale == "medium" and scale not in study.scales:
+        scales = sorted(study.scales)
+        reason = f"study {study.name!r} defines no medium scale (its scales: {scales})"
+        raise ConfigError("--scale", scale, reason)
     grid, common, _ = study.at(scale)
     for text in overrides:  # applied after the grid's values, they would replace them unseen
         key = ".".join(parse_override(text)[0])
