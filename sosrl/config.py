@@ -57,9 +57,10 @@ class _Dumper(yaml.SafeDumper):
 def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
     """A mapping whose keys are all different: YAML itself lets the last of two equal keys win
     silently, which would hide a typo'd copy of a setting."""
-    loader.flatten_mapping(node)
     seen: dict[Any, Any] = {}
-    for key_node, _ in node.value:
+    for key_node, _ in node.value:  # the keys written here; merged ones (<<) may be replaced
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue
         key = loader.construct_object(key_node, deep=deep)
         if key in seen:
             raise yaml.constructor.ConstructorError(

@@ -11,6 +11,7 @@ missing, from the checkpoint), a study by running it again. Nothing is written.
 
 from __future__ import annotations
 
+import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,8 @@ from typing import Any
 
 from sosrl.config import ConfigError, from_dict, load_yaml
 from sosrl.errors import InputError
+from sosrl.experiment import preset_dir
+from sosrl.files import stale_temporaries
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
@@ -29,6 +32,7 @@ from sosrl.rundir.layout import (
     SUMMARY,
     TRAJECTORY,
     read_pack_record,
+    training_lock,
 )
 from sosrl.rundir.read import read_eval_table, read_networks, read_run_config, read_summary
 from sosrl.studies.config import CELL_VALUES, STUDY_RECORD, StudyConfig
@@ -38,14 +42,19 @@ from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.episodes import load_episodes
 
 PNG = b"\x89PNG\r\n\x1a\n"
-ANOTHER_CONFIG = "(config.yaml edited)"
 MISMATCH = "was trained under another config"
+"""How :func:`~sosrl.trainers.checkpoint.check_belongs` begins when config.yaml was edited."""
+OTHER_FORMAT = "checkpoint format"
+"""How :func:`~sosrl.trainers.checkpoint.read_checkpoint` begins for another version's file."""
+FINAL = (EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
+"""A finished run's outputs, made from its final checkpoint."""
 
 
 @dataclass(frozen=True)
 class Finding:
     """One artefact's state: ``ok``, ``missing``, ``broken``, ``leftover`` (the temporary
-    file of a write cut short) or, for a study's cell, ``unfinished``."""
+    file of a write cut short), ``busy`` (a training holds the directory now) or, for a
+    study's cell, ``unfinished``."""
 
     path: Path
     state: str
@@ -75,11 +84,19 @@ class Report:
             return None
         try:
             value = check()
-        except InputError as err:
-            self.findings.append(Finding(path, "broken", _without_path(str(err), path)))
+        except (InputError, OSError) as err:
+            detail = _without_path(" ".join(str(err).split()), path)
+            self.findings.append(Finding(path, "broken", detail))
             return None
         self.findings.append(Finding(path, "ok"))
         return value if value is not None else True
+
+    def state_of(self, path: Path) -> str | None:
+        """The state recorded for ``path`` (None: not checked)."""
+        return next((f.state for f in reversed(self.findings) if f.path == path), None)
+
+    def drop(self, path: Path) -> None:
+        self.findings = [f for f in self.findings if f.path != path]
 
 
 def examine(folder: Path) -> Report:
@@ -87,35 +104,86 @@ def examine(folder: Path) -> Report:
     if (folder / STUDY_RECORD).is_file():
         return _study(folder)
     if (folder / PACK_RECORD).is_file():
-        return _pack(folder)
+        return _training(Report("pack", folder), folder)
     if (folder / CONFIG).is_file():
-        report = Report("run", folder)
-        problems = _run(report, folder, own_checkpoint=True)
-        if problems:
-            report.repairs += _run_repairs(folder, problems)
-        return report
+        return _training(Report("run", folder), folder)
     raise ConfigError("DIR", str(folder), "not a run, pack or study directory")
 
 
-def _run(report: Report, run_dir: Path, own_checkpoint: bool) -> set[str]:
-    """Check a run directory's files into ``report``; returns the names of its files that are
-    missing or broken (the checkpoint of a finished run is not needed)."""
-    before = len(report.findings)
-    cfg = report.add(run_dir / CONFIG, lambda: read_run_config(run_dir / CONFIG))
-    if cfg is None:
-        return {CONFIG}
-    if own_checkpoint:
-        report.add(run_dir / CHECKPOINT, lambda: check_belongs(run_dir / CHECKPOINT, [cfg]))
-    _outputs(report, run_dir, cfg)
-    _leftovers(report, run_dir)
-    bad = {f.path.name for f in report.findings[before:] if f.state != "ok"}
-    if any(f.detail.startswith(MISMATCH) for f in report.findings[before:]):
-        bad.add(ANOTHER_CONFIG)  # config.yaml was edited: restore it, keep the checkpoint
-    finished = SUMMARY not in bad and not bad & {EPISODES, NETWORKS, TRAJECTORY}
-    if finished and CHECKPOINT in bad and not (run_dir / CHECKPOINT).exists():
-        report.findings = [f for f in report.findings if f.path != run_dir / CHECKPOINT]
-        bad.discard(CHECKPOINT)  # only a resume needs it
-    return bad
+def _training(report: Report, folder: Path) -> Report:
+    """A run directory, or a pack directory of runs trained as one, and their repair."""
+    if _busy(folder):
+        report.findings.append(
+            Finding(folder, "busy", "a training holds it now; check again later")
+        )
+        return report
+    if report.kind == "pack":
+        run_dirs = report.add(folder / PACK_RECORD, lambda: read_pack_record(folder))
+        if run_dirs is None:
+            report.repairs.append(f"restore {folder / PACK_RECORD}")
+            return report
+    else:
+        run_dirs = [folder]
+    configs = [report.add(d / CONFIG, lambda d=d: read_run_config(d / CONFIG)) for d in run_dirs]
+    if not all(configs):
+        report.repairs.append("restore each config.yaml listed above")
+        return report
+    for run_dir, cfg in zip(run_dirs, configs, strict=True):
+        _outputs(report, run_dir, cfg)
+        _leftovers(report, run_dir)
+    if folder not in run_dirs:
+        _leftovers(report, folder)
+    outputs = [d / name for d in run_dirs for name in FINAL]
+    finished = all(report.state_of(p) == "ok" for p in outputs)
+    checkpoint = folder / CHECKPOINT
+    report.add(checkpoint, lambda: check_belongs(checkpoint, configs))
+    state = report.state_of(checkpoint)
+    detail = next(f.detail for f in report.findings if f.path == checkpoint)
+    if finished and (state == "missing" or detail.startswith(OTHER_FORMAT)):
+        report.drop(checkpoint)  # only a resume needs it
+        report.findings.append(Finding(checkpoint, "ok"))
+        state = "ok"
+    report.repairs += _repairs(report, folder, outputs, state, detail)
+    return report
+
+
+def _repairs(
+    report: Report, folder: Path, outputs: list[Path], state: str, detail: str
+) -> list[str]:
+    """The commands that complete or restore a run or pack directory: a resume makes every
+    output that is missing from the final checkpoint (or trains again from the beginning when
+    none was ever written), so what is broken is removed first."""
+    if detail.startswith(MISMATCH):
+        return [f"restore the config.yaml of {folder}: the config it was trained under"]
+    steps = []
+    stale = [f.path for f in report.findings if f.state == "leftover"]
+    broken = [p for p in outputs if report.state_of(p) == "broken"]
+    lacking = [p for p in outputs if report.state_of(p) != "ok"]
+    tables = [f.path for f in report.findings if f.state == "broken" and f.path.parent.name == EVAL]
+    if lacking and state != "ok":
+        if detail.startswith(OTHER_FORMAT):
+            return [f"finish it with the sosrl version that wrote {folder / CHECKPOINT}"]
+        if any(p.exists() for p in outputs):
+            return [
+                f"none: its outputs come from the final checkpoint, and {folder / CHECKPOINT} "
+                "is gone or broken; train it again as a new run"
+            ]
+        broken = [*broken, *([folder / CHECKPOINT] if state == "broken" else [])]
+    if stale or broken:
+        steps.append("rm -f " + " ".join(shlex.quote(str(p)) for p in [*stale, *broken]))
+    if lacking:
+        steps.append(f"sosrl train --resume {shlex.quote(str(folder))}")
+    steps += [f"sosrl eval {shlex.quote(str(t.parent.parent))} --force" for t in tables]
+    return steps
+
+
+def _busy(folder: Path) -> bool:
+    """Whether a training holds ``folder`` now (its lock, :func:`training_lock`)."""
+    try:
+        with training_lock(folder):
+            return False
+    except InputError:
+        return True
 
 
 def _outputs(report: Report, run_dir: Path, cfg: ExperimentConfig) -> None:
@@ -134,97 +202,67 @@ def _png(path: Path) -> None:
 
 
 def _leftovers(report: Report, folder: Path) -> None:
-    for tmp in sorted([*folder.glob(".*.tmp"), *folder.glob(f"{EVAL}/.*.tmp")]):
-        report.findings.append(Finding(tmp, "leftover", "a write cut short"))
+    """The temporary files of writes cut short, by processes that are gone."""
+    for where in (folder, folder / EVAL):
+        names = sorted({n for p in where.glob(".*.tmp") for n in _written_names(p)})
+        for tmp in sorted(stale_temporaries(where, names)):
+            report.findings.append(Finding(tmp, "leftover", "a write cut short"))
 
 
-def _run_repairs(run_dir: Path, bad: set[str]) -> list[str]:
-    """The commands that complete or restore a run directory alone: a resume makes every
-    output that is missing from the checkpoint (or trains again from the beginning when there
-    is none), so what is broken is removed first."""
-    if CONFIG in bad or ANOTHER_CONFIG in bad:
-        return [f"restore {run_dir / CONFIG}: the config the run was trained under"]
-    table = f"{EVAL_TABLE}.json"
-    outputs = bad & {EPISODES, NETWORKS, TRAJECTORY, SUMMARY}
-    steps = []
-    remove = [n for n in sorted(bad - {table}) if (run_dir / n).exists()]
-    if remove:
-        steps.append("rm -f " + " ".join(str(run_dir / n) for n in remove))
-    if outputs or (CHECKPOINT in bad and SUMMARY in bad):
-        steps.append(f"sosrl train --resume {run_dir}")
-    if table in bad:
-        steps.append(f"sosrl eval {run_dir} --force")
-    return steps
-
-
-def _pack(pack_dir: Path) -> Report:
-    report = Report("pack", pack_dir)
-    run_dirs = report.add(pack_dir / PACK_RECORD, lambda: read_pack_record(pack_dir))
-    if run_dirs is None:
-        report.repairs.append(f"restore {pack_dir / PACK_RECORD}")
-        return report
-    bad = set()
-    configs = []
-    for run_dir in run_dirs:
-        bad |= _run(report, run_dir, own_checkpoint=False)
-        if (run_dir / CONFIG).is_file() and CONFIG not in bad:
-            configs.append(read_run_config(run_dir / CONFIG))
-    if len(configs) == len(run_dirs):
-        report.add(pack_dir / CHECKPOINT, lambda: check_belongs(pack_dir / CHECKPOINT, configs))
-    _leftovers(report, pack_dir)
-    if (
-        CONFIG in bad
-        or ANOTHER_CONFIG in bad
-        or any(f.detail.startswith(MISMATCH) for f in report.findings)
-    ):
-        report.repairs.append("restore the config.yaml of each run listed above")
-    elif not report.healthy:
-        # A resume makes every missing output of the pack's runs; what is broken goes first.
-        broken = [f.path for f in report.findings if f.state in ("broken", "leftover")]
-        tables = [p for p in broken if p.parent.name == EVAL]
-        if set(broken) - set(tables):
-            report.repairs.append("rm -f " + " ".join(str(p) for p in broken if p not in tables))
-        if bad - {f"{EVAL_TABLE}.json"} or not (pack_dir / CHECKPOINT).is_file():
-            report.repairs.append(f"sosrl train --resume {pack_dir}")
-        report.repairs += [f"sosrl eval {p.parent.parent} --force" for p in tables]
-    return report
+def _written_names(tmp: Path) -> list[str]:
+    """The file a temporary file ``.NAME.PID-HEX.tmp`` was written for: NAME."""
+    stem = tmp.name[1:].removesuffix(".tmp")
+    name, _, tag = stem.rpartition(".")
+    return [name] if name and "-" in tag else []
 
 
 def _study(study_dir: Path) -> Report:
     report = Report("study", study_dir)
     record = report.add(study_dir / STUDY_RECORD, lambda: _study_record(study_dir))
-    for cell_dir in sorted((study_dir / "cells").glob("*")):
-        if not cell_dir.is_dir():
+    remove: list[Path] = []
+    for folder in sorted((study_dir / "packs").glob("*")):
+        if _busy(folder):
+            report.findings.append(Finding(folder, "busy", "a training holds it now"))
             continue
+        report.add(folder / PACK_RECORD, lambda d=folder: read_pack_record(d))
+        _leftovers(report, folder)
+    for cell_dir in sorted(p for p in (study_dir / "cells").glob("*") if p.is_dir()):
         report.add(cell_dir / CELL_VALUES, lambda d=cell_dir: load_yaml(d / CELL_VALUES, False))
+        before = len(report.findings)
+        if _busy(cell_dir):
+            report.findings.append(Finding(cell_dir, "busy", "a training holds it now"))
+            continue
         state = cell_state(cell_dir)
-        if state in ("new", "started", "resumable") and not (cell_dir / SUMMARY).exists():
-            if state != "new":
+        if state != "done" and not (cell_dir / SUMMARY).exists():
+            if (cell_dir / CONFIG).exists():
                 report.add(cell_dir / CONFIG, lambda d=cell_dir: read_run_config(d / CONFIG))
             report.findings.append(Finding(cell_dir, "unfinished", state))
-            _leftovers(report, cell_dir)
-            continue
-        bad = _run(report, cell_dir, own_checkpoint=False)
-        if CONFIG in bad:
-            continue
-        # A cell is done when its summary and its table exist: remove what must be made again
-        # (the rerun resumes the cell from its checkpoint, or starts it again).
-        marks = [cell_dir / SUMMARY, cell_dir / EVAL / f"{EVAL_TABLE}.json"]
-        if bad & {EPISODES, NETWORKS, TRAJECTORY, SUMMARY}:
-            remove = [str(m) for m in marks if m.exists()]
         else:
-            remove = [str(marks[1])] if f"{EVAL_TABLE}.json" in bad and marks[1].exists() else []
-        if remove:
-            report.repairs.append("rm -f " + " ".join(remove))
-    for pack_dir in sorted((study_dir / "packs").glob("*")):
-        report.add(pack_dir / PACK_RECORD, lambda d=pack_dir: read_pack_record(d))
-        _leftovers(report, pack_dir)
+            cfg = report.add(cell_dir / CONFIG, lambda d=cell_dir: read_run_config(d / CONFIG))
+            if cfg is not None:
+                _outputs(report, cell_dir, cfg)
+        _leftovers(report, cell_dir)
+        found = report.findings[before:]
+        remove += [f.path for f in found if f.state == "leftover"]
+        bad = [f.path for f in found if f.state in ("missing", "broken")]
+        # A cell is done when its summary and its table exist: what must be made again goes,
+        # and the rerun resumes the cell from its checkpoint, or trains it again (the same
+        # numbers: it is seeded, and packing changes nothing).
+        marks = [cell_dir / SUMMARY, cell_dir / EVAL / f"{EVAL_TABLE}.json"]
+        if any(p.name in FINAL for p in bad):
+            remove += [p for p in [*bad, *marks] if p.exists() and p.name != CONFIG]
+        elif bad and bad[0].parent.name == EVAL:
+            remove += [p for p in bad if p.exists()]
     if any(f.state != "ok" for f in report.findings if f.path.name == CONFIG):
-        report.repairs.insert(0, "restore each broken config.yaml (or remove its cell's folder)")
-    if not report.healthy and record is not None:
-        report.repairs.append(_rerun(study_dir, record))
-    elif record is None:
+        report.repairs.append("restore each broken config.yaml (or remove its cell's folder)")
+    if remove:
+        report.repairs.append(
+            "rm -f " + " ".join(shlex.quote(str(p)) for p in dict.fromkeys(remove))
+        )
+    if record is None:
         report.repairs.append(f"restore {study_dir / STUDY_RECORD}")
+    elif not report.healthy and not any(f.state == "busy" for f in report.findings):
+        report.repairs.append(_rerun(study_dir, record))
     return report
 
 
@@ -239,10 +277,19 @@ def _study_record(study_dir: Path) -> dict[str, Any]:
 
 
 def _rerun(study_dir: Path, record: dict[str, Any]) -> str:
-    """The command that continues the study (STUDY: its YAML file, or its preset's name)."""
-    overrides = "".join(f" {o}" for o in record["overrides"])
-    parent = study_dir.parent
-    return f"sosrl study {record['name']} --scale {record['scale']} --out {parent}{overrides}"
+    """The command that continues the study: its preset's name, or ``STUDY.yaml`` for the
+    study file it was started from (the study directory does not record where that lies)."""
+    name = record["name"]
+    source = name if (preset_dir() / "studies" / f"{name}.yaml").is_file() else "STUDY.yaml"
+    words = [
+        source,
+        "--scale",
+        record["scale"],
+        "--out",
+        str(study_dir.parent),
+        *record["overrides"],
+    ]
+    return "sosrl study " + " ".join(shlex.quote(w) for w in words)
 
 
 def _without_path(message: str, path: Path) -> str:

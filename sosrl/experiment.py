@@ -150,5 +150,9 @@ def values_name(values: dict[str, Any]) -> str:
 
 
 def resolved(cfg: ExperimentConfig) -> dict[str, Any]:
-    """Plain data of a config, to save beside a run."""
-    return to_dict(cfg)
+    """Plain data of a config, to save beside a run: every key, but those whose values its
+    named layout gives (``env.layout``), so that the file read back with an override of the
+    layout takes the new layout's values."""
+    data = to_dict(cfg)
+    data["env"] = get_task(cfg.task).env_saved(data["env"])
+    return data

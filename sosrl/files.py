@@ -117,7 +117,14 @@ def create_new(path: str | Path, text: str) -> Path:
     path = Path(path)
     tmp = _temporary(path)
     data = text.encode("utf-8")
-    atomic_write(tmp, lambda f: f.write(data))
+    try:  # the temporary file written whole first (not through atomic_write: one name only)
+        with open(tmp, "xb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise WriteError(path, err) from None
     try:
         try:
             os.link(tmp, path)

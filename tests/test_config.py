@@ -177,3 +177,26 @@ def test_rules_across_fields_are_checked_when_the_config_is_built():
         load_config("box_pushing", ["env.goal=[50, 240]"])
     cfg = load_config("self_assembly")
     assert cfg.env.largest_team() > 40  # the paper's largest team fits
+
+
+def test_yaml_merge_keys_may_be_overridden_but_written_keys_not_repeated():
+    from sosrl.config import read_yaml
+
+    assert read_yaml("x: &x {a: 1, b: 2}\ny: {<<: *x, b: 3}\n")["y"] == {"a": 1, "b": 3}
+
+
+def test_a_saved_config_takes_another_layout_whole():
+    from sosrl.config import dump_yaml
+    from sosrl.envs.box_pushing.layouts import LAYOUTS
+
+    saved = resolved(load_config("box_pushing", ["env.goal_line_x=500"]))
+    assert "obstacles" not in saved["env"] and saved["env"]["goal_line_x"] == 500
+    assert build(saved) == load_config("box_pushing", ["env.goal_line_x=500"])
+    again = build(apply_overrides(read_yaml_text(dump_yaml(saved)), ["env.layout=gap"]))
+    assert again.env.obstacles == LAYOUTS["gap"]["obstacles"] and again.env.goal_line_x == 500
+
+
+def read_yaml_text(text):
+    from sosrl.config import read_yaml
+
+    return read_yaml(text)

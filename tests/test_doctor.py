@@ -145,7 +145,7 @@ def test_doctor_says_to_restore_an_edited_config_and_keeps_the_checkpoint(run, c
     assert status == 1
     assert any("checkpoint.pt: was trained under another config" in line for line in out)
     assert any("train.lr 0.001 -> 0.01" in line for line in out)
-    assert steps == [f"restore {run / 'config.yaml'}: the config the run was trained under"]
+    assert steps == [f"restore the config.yaml of {run}: the config it was trained under"]
     assert main(["train", "--resume", str(run), "--no-progress"]) == 2  # refused the same way
 
 
@@ -177,8 +177,8 @@ def test_doctor_finds_a_studys_broken_cells_and_the_rerun_repairs_them(tmp_path,
     text = "\n".join(lines)
     assert f"broken   cells/{cells[0].name}/eval/results.json" in text
     assert f"broken   cells/{cells[1].name}/episodes.npz" in text
-    assert steps[-1] == f"sosrl study small --scale quick --out {out}"
-    repair([*steps[:-1], f"sosrl study {path} --out {out}"])
+    assert steps[-1] == f"sosrl study STUDY.yaml --scale quick --out {out}"  # not a preset
+    repair([*steps[:-1], steps[-1].replace("STUDY.yaml", str(path))])
     assert doctor(study_dir, capsys)[0] == 0
     assert {c.name: files(c / "eval") for c in cells} == good
 
@@ -202,3 +202,42 @@ def test_doctor_repairs_a_pack_of_runs_trained_as_one(tmp_path, capsys):
         assert {k: v for k, v in after.items() if not k.startswith("tb")} == {
             k: v for k, v in before.items() if not k.startswith("tb")
         }
+
+
+def test_a_finished_run_without_its_checkpoint_is_not_trained_again(run, capsys):
+    (run / "checkpoint.pt").unlink()
+    assert doctor(run, capsys)[0] == 0  # finished: only a resume needs the checkpoint
+    (run / "trajectory.png").unlink()
+    before = files(run)
+    status, _, steps = doctor(run, capsys)
+    assert status == 1 and steps[0].startswith("none: its outputs come from the final checkpoint")
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    assert "has outputs (episodes.npz, ...) but no checkpoint.pt" in capsys.readouterr().err
+    assert files(run) == before
+
+
+def test_doctor_keeps_a_checkpoint_of_another_version_and_names_a_busy_directory(run, capsys):
+    import torch
+
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    torch.save({**state, "format": "sosrl.checkpoint/4"}, run / "checkpoint.pt")
+    assert doctor(run, capsys)[0] == 0  # finished: the old checkpoint is not needed
+    (run / "summary.json").unlink()
+    status, _, steps = doctor(run, capsys)
+    assert status == 1
+    assert steps == [f"finish it with the sosrl version that wrote {run / 'checkpoint.pt'}"]
+    with training_lock(run):
+        status, lines, steps = doctor(run, capsys)
+    assert status == 1 and "busy" in lines[1] and not steps
+
+
+def test_logging_and_saving_keys_may_change_before_a_resume(run, finished):
+    text = (run / "config.yaml").read_text()
+    edited = text.replace("log_every: 100", "log_every: 7").replace(
+        "checkpoint_every: 50", "checkpoint_every: 0"
+    )
+    assert edited != text
+    (run / "config.yaml").write_text(edited)
+    (run / "summary.json").unlink()
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    assert (run / "networks.pt").read_bytes() == (finished / "networks.pt").read_bytes()

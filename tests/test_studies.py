@@ -354,3 +354,18 @@ def test_a_packed_study_gives_every_cell_what_it_gives_unpacked(tmp_path, capsys
     before = (out["packed"] / "cells" / "env.w_f=0.0" / "networks.pt").stat().st_mtime_ns
     assert main(["study", path, "--out", str(tmp_path / "packed"), "--no-progress"]) == 0
     assert (out["packed"] / "cells" / "env.w_f=0.0" / "networks.pt").stat().st_mtime_ns == before
+
+
+def test_the_complexity_figure_draws_intervals_that_miss_their_point():
+    from sosrl.studies.cells import CellData
+    from sosrl.studies.figures import magic_against
+
+    def cell(k, n):
+        values = {"env.push_threshold": k, "n_agents": n}
+        return CellData(f"k{k}n{n}", values, n, np.zeros((2, 4)), {}, np.zeros(2), [], Path("."))
+
+    cells = [cell(k, n) for k in (0, 2) for n in (1, 2)]
+    tie = {"team_size": 1, "tied_sizes": [1, 2], "score": 50.0, "size_interval_95": [2, 2],
+           "score_interval_95": [62.5, 100.0], "bootstrap_share": {2: 1.0}}  # fmt: skip
+    magic = {"push_threshold = 0": tie, "push_threshold = 2": {**tie, "team_size": 2}}
+    assert magic_against(cells, magic, "env.push_threshold", "k") is not None

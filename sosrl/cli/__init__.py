@@ -65,6 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WriteError as err:  # the machine's: a full disk, a permission
         print(f"sosrl {args.command}: error: {_one_line(err)}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C: what was written is whole (sosrl.files)
+        print(f"sosrl {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _one_line(err: Exception) -> str:

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from sosrl.cli.common import is_run_file, output_folder, require_device
+from sosrl.cli.common import output_folder, require_device
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.files import make_folder, write_table
@@ -52,8 +52,6 @@ OPTIONS = {
     "episodes": "--episodes",
 }
 """The option of each field of :class:`~sosrl.rundir.EvalConfig`."""
-RUN_TABLES = {f"{EVAL_TABLE}.csv", f"{EVAL_TABLE}.json"}
-"""The tables ``sosrl eval`` writes: in a run's ``eval/``, replaced with ``--force``."""
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
@@ -102,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
     held = [out / f"{EVAL_TABLE}{ext}" for ext in (".csv", ".json")]
     if any(p.exists() for p in held) and not args.force:
         raise ConfigError("--out", str(out), "already holds results.csv; add --force to replace")
-    if any(p.is_dir() or (p.name not in RUN_TABLES and is_run_file(p)) for p in held):
-        raise ConfigError("--out", str(out), "its results.csv or .json is not a table to replace")
+    if any(p.is_dir() for p in held):
+        raise ConfigError("--out", str(out), "its results.csv or .json is a folder")
     task = get_task(cfg.task)
     unit = task.score_name
     # A setting is tested only where some network set qualifies (SPEC §4).

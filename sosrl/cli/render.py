@@ -14,6 +14,7 @@ from sosrl.envs.box_pushing.heuristic import HeuristicPolicy
 from sosrl.envs.drawing import save_png
 from sosrl.envs.registry import get_task, make_env
 from sosrl.envs.step import Outcome
+from sosrl.trainers.config import episode_env
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--policy", "heuristic", "the scripted team exists for box_pushing only")
     if policy_name == "heuristic" and cfg.n_agents < 2:
         raise ConfigError("n_agents", cfg.n_agents, "the heuristic policy needs at least 2")
-    env = make_env(cfg.task, 1, cfg.n_agents, cfg.env, seed=cfg.seed)
+    env = make_env(cfg.task, 1, cfg.n_agents, episode_env(cfg), seed=cfg.seed)
     td = env.reset()
     if args.frame:
         save_png(env.render(scale=args.scale, caption=f"{cfg.task}, N = {cfg.n_agents}"), out)
@@ -61,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         policy = HeuristicPolicy(cfg.env, cfg.n_agents)
     else:
         policy = RandomPolicy(env.action_spec)
-    steps = env.rollout(cfg.env.max_steps, policy, tensordict=td, auto_reset=False)[0]
+    limit = episode_env(cfg).max_steps  # train.step_unit: agent decisions or env steps
+    steps = env.rollout(limit, policy, tensordict=td, auto_reset=False)[0]
     poses = torch.cat(
         (steps[:1].get(("info", "box_pose")), steps.get(("next", "info", "box_pose")))
     )

@@ -35,6 +35,7 @@ from sosrl.rundir.layout import (
 )
 from sosrl.rundir.read import read_run_config
 from sosrl.rundir.training import train_runs
+from sosrl.trainers.checkpoint import check_belongs
 from sosrl.trainers.memory import check_fits
 from sosrl.trainers.pack import Pack
 
@@ -127,7 +128,17 @@ def run(args: argparse.Namespace) -> int:
             return 0
         _checked([cfg for cfg, _ in runs])
         resume = (pack_dir / CHECKPOINT).is_file()
-        if not resume:
+        made = [d / name for _, d in runs for name in FINAL_OUTPUTS if (d / name).exists()]
+        if not resume and made:
+            raise ConfigError(
+                "--resume",
+                args.resume,
+                f"has outputs ({made[0].name}, ...) but no checkpoint.pt: a finished run's "
+                "outputs are made from its final checkpoint, which is gone; train a new run",
+            )
+        if resume:
+            check_belongs(pack_dir / CHECKPOINT, [cfg for cfg, _ in runs])  # before any output
+        else:
             print(f"{pack_dir} has no checkpoint yet: training it from the beginning")
     else:
         resume = False

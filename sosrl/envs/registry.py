@@ -12,7 +12,7 @@ from torchrl.envs import EnvBase
 
 from sosrl.config import ConfigError
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
-from sosrl.envs.box_pushing.layouts import with_layout
+from sosrl.envs.box_pushing.layouts import with_layout, without_layout
 from sosrl.envs.box_pushing.render import render_trace as box_pushing_trace
 from sosrl.envs.self_assembly import SelfAssemblyConfig, SelfAssemblyEnv
 from sosrl.envs.self_assembly.render import render_trace as self_assembly_trace
@@ -42,6 +42,9 @@ class Task:
     env_defaults: Callable[[Any], Any] = field(default=lambda data: data)
     """The ``env`` section's data with the values its named layout gives the keys it leaves
     out (box-pushing's ``env.layout``); the data as it is for a task without layouts."""
+    env_saved: Callable[[Any], Any] = field(default=lambda data: data)
+    """The inverse: plain ``env`` data without the keys whose values its layout gives (what a
+    run's ``config.yaml`` holds)."""
 
 
 def _box_pushing_score(result: Any) -> torch.Tensor:
@@ -63,6 +66,7 @@ TASKS: dict[str, Task] = {
         render_trace=box_pushing_trace,
         test_sets=50,
         env_defaults=with_layout,
+        env_saved=without_layout,
     ),
     "self_assembly": Task(
         name="self_assembly",

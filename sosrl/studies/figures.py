@@ -127,15 +127,17 @@ def magic_against(
     points = sorted(((value_of[text], m) for text, m in magic.items()), key=lambda p: p[0])
     xs = [x if isinstance(x, (int, float)) else str(x) for x, _ in points]
     size = [m["team_size"] for _, m in points]
-    low = [m["team_size"] - m["size_interval_95"][0] for _, m in points]
-    high = [m["size_interval_95"][1] - m["team_size"] for _, m in points]
+    # A bootstrap interval need not hold its point estimate (ties, skewed resamples): the
+    # bars reach from the point to the interval's far end, never below zero length.
+    low = [max(0, m["team_size"] - m["size_interval_95"][0]) for _, m in points]
+    high = [max(0, m["size_interval_95"][1] - m["team_size"]) for _, m in points]
     fig, (left, right) = pyplot().subplots(1, 2, figsize=(10, 4.2))
     left.errorbar(xs, size, yerr=[low, high], marker="o", capsize=4)
     left.set(xlabel=xlabel, ylabel="magic team size (95 % bootstrap interval)")
     left.set_title("Magic team size vs task complexity")
     score = [m["score"] for _, m in points]
-    s_low = [m["score"] - m["score_interval_95"][0] for _, m in points]
-    s_high = [m["score_interval_95"][1] - m["score"] for _, m in points]
+    s_low = [max(0.0, m["score"] - m["score_interval_95"][0]) for _, m in points]
+    s_high = [max(0.0, m["score_interval_95"][1] - m["score"]) for _, m in points]
     right.errorbar(xs, score, yerr=[s_low, s_high], marker="s", capsize=4, color="tab:green")
     right.set(xlabel=xlabel, ylabel="its greedy score (95 % interval)", ylim=(-5, 105))
     right.set_title("Best score vs task complexity")

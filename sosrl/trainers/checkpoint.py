@@ -53,15 +53,15 @@ KEYS = (
 )
 """What every checkpoint holds (:func:`read_checkpoint` refuses a file that lacks any)."""
 
-PLACEMENT = ("out_dir", "name")
-"""``train`` fields that say where a run lies, not what it trains: a run directory (or a
-study) moved elsewhere resumes."""
+NOT_TRAINED = ("out_dir", "name", "log_every", "log_per_run", "checkpoint_every")
+"""``train`` fields that change where a run lies or what it logs and when it saves, not what
+it trains: a run directory (or a study) moved elsewhere, or logged more often, resumes."""
 
 
 def trained_config(cfg: ExperimentConfig) -> dict[str, Any]:
-    """Plain data of what ``cfg`` trains: its whole config but where it lies."""
+    """Plain data of what ``cfg`` trains: its whole config but :data:`NOT_TRAINED`."""
     data = to_dict(cfg)
-    for key in PLACEMENT:
+    for key in NOT_TRAINED:
         data["train"].pop(key)
     return data
 
@@ -133,7 +133,8 @@ def check_belongs(path: str | Path, configs: Sequence[ExperimentConfig]) -> int:
         count = len(saved) if isinstance(saved, list) else "no"
         raise ArtifactError(path, f"holds {count} cells' configs, not {len(configs)}")
     for i, (old, cfg) in enumerate(zip(saved, configs, strict=True)):
-        changed = _differences(old, trained_config(cfg))
+        defaults = trained_config(type(cfg)(env=type(cfg.env)()))  # of keys a newer sosrl adds
+        changed = _differences(old, trained_config(cfg), defaults)
         if changed:
             cell = f" (cell {i})" if len(configs) > 1 else ""
             shown = ", ".join(f"{k} {a!r} -> {b!r}" for k, a, b in changed[:6])
@@ -149,16 +150,20 @@ def check_belongs(path: str | Path, configs: Sequence[ExperimentConfig]) -> int:
         raise ArtifactError(path, "checkpoint without a step count") from None
 
 
-def _differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
-    """The dotted keys whose values differ between two plain configs, with both values."""
+def _differences(a: Any, b: Any, defaults: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """The dotted keys whose values differ between two plain configs ``a`` (saved) and ``b``,
+    with both values; a key ``a`` lacks counts as its value in ``defaults`` (a checkpoint of an
+    older sosrl, before the key existed, trained under its default)."""
     if isinstance(a, dict) and isinstance(b, dict):
         out = []
+        defaults = defaults if isinstance(defaults, dict) else {}
         for key in dict.fromkeys([*a, *b]):
             name = f"{prefix}{key}"
-            if key not in a or key not in b:
-                out.append((name, a.get(key, "(none)"), b.get(key, "(none)")))
+            old = a.get(key, defaults.get(key, "(none)"))
+            if key not in b:
+                out.append((name, old, "(none)"))
             else:
-                out.extend(_differences(a[key], b[key], f"{name}."))
+                out.extend(_differences(old, b[key], defaults.get(key), f"{name}."))
         return out
     return [] if a == b else [(prefix.rstrip("."), a, b)]
 

@@ -70,3 +70,15 @@ def with_layout(env_data: dict[str, Any] | None) -> dict[str, Any] | None:
     if not isinstance(name, str) or name not in LAYOUTS:
         return env_data
     return {**LAYOUTS[name], **env_data}
+
+
+def without_layout(env_data: dict[str, Any]) -> dict[str, Any]:
+    """Plain ``env`` data (as saved beside a run) without the layout keys whose values are its
+    layout's: reading it back gives the same config, and an override of ``env.layout`` then
+    moves them all (the inverse of :func:`with_layout`)."""
+    layout = LAYOUTS.get(env_data.get("layout", "default"), {})
+    return {k: v for k, v in env_data.items() if k not in layout or v != _plain(layout[k])}
+
+
+def _plain(value: Any) -> Any:
+    return [_plain(v) for v in value] if isinstance(value, tuple) else value
