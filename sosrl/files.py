@@ -55,15 +55,16 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     return path
 
 
-def check_folder(value: str | Path, field: str) -> Path:
+def check_folder(value: str | Path, field: str, file: str | None = None) -> Path:
     """Refuse, before any work, a folder to write into that is a file or lies under one (a
-    :class:`~sosrl.errors.ConfigError` for ``field``); one that does not exist yet is fine."""
+    :class:`~sosrl.errors.ConfigError` for ``field``); one that does not exist yet is fine.
+    With ``file``, the folder is that output file's, and the error names the file."""
     path = probe = Path(value)
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
-        where = "is a file" if probe == path else f"lies in {probe}, a file"
-        raise ConfigError(field, str(value), f"{where}, not a folder")
+        where = "is a file" if probe == path and file is None else f"lies in {probe}, a file"
+        raise ConfigError(field, file or str(value), f"{where}, not a folder")
     return path
 
 

@@ -8,7 +8,18 @@ import sosrl
 
 ROOT = Path(sosrl.__file__).parent
 
-LAZY = {"pygame", "pymunk", "matplotlib", "tensorboard", "dask", "distributed", "dask_jobqueue"}
+LAZY = {
+    "pygame",
+    "pymunk",
+    "matplotlib",
+    "tensorboard",
+    "dask",
+    "distributed",
+    "dask_jobqueue",
+    "PIL",
+    "imageio",
+    "imageio_ffmpeg",
+}
 """Top-level packages that may be imported inside a function: heavy and optional to a user."""
 LAZY_MODULES = {"torch.utils.tensorboard"}
 

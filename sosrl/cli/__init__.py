@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
-from sosrl.cli import bench, doctor, evaluate, render, report, study, train
+from sosrl.cli import bench, doctor, evaluate, play, render, report, study, train
 from sosrl.errors import InputError, WriteError
 
 COMMANDS = {
@@ -17,6 +17,7 @@ COMMANDS = {
     "study": study,
     "report": report,
     "render": render,
+    "play": play,
     "bench": bench,
     "doctor": doctor,
 }

@@ -55,7 +55,7 @@ def output_path(value: str, field: str, suffix: str, force: bool = False) -> Pat
         raise ConfigError(field, value, f"must end in {suffix}")
     if path.is_dir():
         raise ConfigError(field, value, "is a folder, not a file")
-    output_folder(str(path.parent), field)
+    check_folder(path.parent, field, file=value)
     if path.exists():
         if is_run_file(path):
             raise ConfigError(field, value, "is a file of a sosrl run or study; never replaced")

@@ -7,6 +7,7 @@ instead with probability ``p`` (the paper's noise-injected test). The greedy tes
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -55,6 +56,7 @@ def play(
     max_steps: int,
     noise: float = 0.0,
     generator: torch.Generator | None = None,
+    on_step: Callable[[EnvBase, int], None] | None = None,
 ) -> EpisodeResult:
     """Run ``net`` in every world of ``env`` until each world's first episode ends.
 
@@ -66,6 +68,8 @@ def play(
         noise: probability p that an agent takes a uniform random action instead of its greedy
             one, independently per agent and step.
         generator: draws the noise (CPU); required when ``noise > 0``.
+        on_step: called with the env and the step count after the reset (0) and after every
+            step while some world's episode is open (a recorder draws its frames there).
 
     Worlds that finished keep being stepped but are no longer counted.
     """
@@ -87,7 +91,9 @@ def play(
     length = torch.zeros(w, dtype=torch.long)
     open_ = torch.ones(w, dtype=torch.bool)
     poses = [td.get(("info", "box_pose")).cpu()]
-    for _ in range(max_steps):
+    if on_step is not None:
+        on_step(env, 0)
+    for step in range(1, max_steps + 1):
         action = greedy_actions(net, td.get(("agents", "observation")))
         if noise > 0:
             action = noisy_actions(action, noise, n_actions, generator)
@@ -103,6 +109,8 @@ def play(
         pose = nxt.get(("info", "box_pose")).cpu()
         poses.append(torch.where(open_[:, None], pose, poses[-1]))
         open_ &= ~done
+        if on_step is not None:
+            on_step(env, step)
         if not open_.any():
             break
         td = nxt

@@ -1,0 +1,133 @@
+"""Recorded episodes of a trained team: one frame per step, as an animation (SPEC §4).
+
+:func:`record` plays episodes of one run's networks with the deployment rule of the evaluation
+(greedy, each agent acting at random with probability ``noise``; a test team of another size
+draws its agents from the run's networks, as the transfer test does) in a world of its own,
+and draws every step with the env's renderer (the same drawing as ``sosrl render``).
+:func:`write_animation` writes the frames as a GIF (pillow) or an MP4 (imageio with its
+ffmpeg plugin, the ``video`` extra).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sosrl.envs.registry import make_env
+from sosrl.envs.step import Outcome
+from sosrl.errors import InputError
+from sosrl.evaluation.deployment import draw_teams
+from sosrl.evaluation.play import play
+from sosrl.files import atomic_write
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.trainers.config import ExperimentConfig, episode_env
+
+SUFFIXES = (".gif", ".mp4")
+
+
+@dataclass
+class Recording:
+    """The frames ``[H, W, 3]`` of each episode, and how each ended."""
+
+    episodes: list[list[np.ndarray]]
+    outcomes: list[str]
+    lengths: list[int]
+
+    @property
+    def frames(self) -> list[np.ndarray]:
+        return [f for episode in self.episodes for f in episode]
+
+
+def team_of(
+    networks: BatchedDuelingQNet, run: int, n_agents: int, generator: torch.Generator
+) -> BatchedDuelingQNet:
+    """A team of ``n_agents`` from run ``run``'s networks, ``1 × n_agents``: the run's own
+    agents when the size is the trained one, else agents drawn from them (SPEC §4)."""
+    trained = networks.n_agents
+    if n_agents == trained:
+        local = torch.arange(trained)[None]
+    else:
+        local = draw_teams(trained, n_agents, 1, generator)
+    return networks.select(run * trained + local)
+
+
+def record(
+    cfg: ExperimentConfig,
+    networks: BatchedDuelingQNet,
+    run: int,
+    n_agents: int,
+    episodes: int,
+    noise: float = 0.0,
+    seed: int = 0,
+    scale: float = 1.0,
+) -> Recording:
+    """Play ``episodes`` episodes of run ``run``'s team of ``n_agents`` and draw each step."""
+    gen = torch.Generator().manual_seed(seed)
+    env_cfg = episode_env(cfg, n_agents)
+    out = Recording([], [], [])
+    for e in range(episodes):
+        team = team_of(networks, run, n_agents, gen)
+        env = make_env(cfg.task, 1, n_agents, env_cfg, seed=seed + e)
+        frames: list[np.ndarray] = []
+
+        def draw(env, step: int, e: int = e, frames: list = frames) -> None:
+            caption = f"run {run}, N = {n_agents}, p = {noise:g}: episode {e + 1}, step {step}"
+            frames.append(env.render(0, scale=scale, caption=caption))
+
+        result = play(env, team, env_cfg.max_steps, noise, gen, on_step=draw)
+        out.episodes.append(frames)
+        out.outcomes.append(Outcome(int(result.outcome[0])).name.lower())
+        out.lengths.append(int(result.length[0]))
+    return out
+
+
+def write_animation(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
+    """``frames`` as an animation at ``fps`` frames a second: GIF or MP4 by the suffix,
+    written atomically."""
+    path = Path(path)
+    if path.suffix.lower() == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        duration = max(20, round(1000 / fps))  # ms; GIF viewers floor shorter delays
+
+        def write(f) -> None:
+            images[0].save(
+                f,
+                format="GIF",
+                save_all=True,
+                append_images=images[1:],
+                duration=duration,
+                loop=0,
+                optimize=False,
+            )
+
+        return atomic_write(path, write)
+    iio = _imageio()
+    even = [_padded(f) for f in frames]  # H.264 players want sides of whole 16-px blocks
+
+    def write_mp4(f) -> None:
+        data = iio.imwrite("<bytes>", np.stack(even), extension=".mp4", fps=fps, codec="libx264")
+        f.write(data)
+
+    return atomic_write(path, write_mp4)
+
+
+def _padded(frame: np.ndarray, block: int = 16) -> np.ndarray:
+    h, w = frame.shape[:2]
+    return np.pad(frame, ((0, -h % block), (0, -w % block), (0, 0)), mode="edge")
+
+
+def _imageio():
+    try:
+        import imageio.v3 as iio
+        import imageio_ffmpeg  # noqa: F401  (the MP4 writer's ffmpeg)
+    except ImportError:
+        raise InputError(
+            'an MP4 needs imageio with its ffmpeg plugin: pip install -e ".[video]" '
+            "(or write a .gif)"
+        ) from None
+    return iio
