@@ -92,3 +92,68 @@ def test_an_unwritable_or_existing_out_is_refused_before_playing(trained, tmp_pa
     assert main(["play", str(trained), "--out", str(taken), "--force"]) == 0
     assert taken.read_bytes().startswith(b"GIF8")
     assert load_config(str(trained / "config.yaml")).n_agents == 2
+
+
+def test_the_window_runs_headless_and_follows_its_keys(trained, monkeypatch):
+    import pygame
+
+    from sosrl.evaluation.window import play_window
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    cfg, networks, _ = read_run(trained)
+    recording = record(cfg, networks, 0, cfg.n_agents, 2)
+    steps = len(recording.episodes[0])
+    script = {3: [pygame.K_SPACE], 5: [pygame.K_RIGHT], 6: [pygame.K_s], 8: [pygame.K_r]}
+    script |= {9: [pygame.K_SPACE], 10: [pygame.K_n], 12: [pygame.K_q]}
+
+    def press(frame: int) -> None:
+        for key in script.get(frame, []):
+            pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=key))
+
+    shown = play_window(recording, fps=1000, frames=40, before=press)
+    assert len(shown) == 12  # q before frame 12
+    assert [s.step for s in shown[:3]] == [0, 1, 2]
+    assert shown[3].paused and shown[3].step == shown[4].step == 3  # paused: it holds
+    assert shown[5].step == 4  # → while paused: one step
+    assert not shown[6].sectors and shown[6].step == 4
+    assert shown[8].step == 0 and shown[8].paused  # r: the episode again
+    assert not shown[9].paused and shown[9].step == 0
+    assert shown[10].episode == 1 and shown[10].step == 0  # n: the next episode
+    assert shown[11].step == 1 and steps >= 2
+
+
+def test_without_a_display_or_out_the_episodes_go_into_the_run_directory(trained, tmp_path):
+    import shutil
+
+    run = shutil.copytree(trained, tmp_path / "r")
+    assert main(["play", str(run)]) == 0
+    assert (run / "play.gif").read_bytes().startswith(b"GIF8")
+    assert main(["play", str(run)]) == 2  # it exists: --force replaces it
+
+
+def test_the_best_runs_greedy_episode_goes_to_tensorboard_as_a_video(tmp_path, monkeypatch):
+    import sosrl.rundir.outputs as outputs
+    from sosrl.trainers import train
+
+    cfg = load_config("box_pushing", [*EASY_LAYOUT, "train.runs=2", "train.episodes=4"])
+    result = train(cfg)
+    video = outputs.greedy_video(result, cfg)
+    best = int((100.0 * result.greedy.success.float()).argmax())  # the trajectory's run
+    assert video.dtype == np.uint8 and video.shape[0] == 1 and video.shape[2:] == (3, 240, 300)
+    assert video.shape[1] == int(result.greedy.length[best]) + 1  # the start and every step
+
+    class Logger:
+        def __init__(self):
+            self.calls = {}
+
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: self.calls.setdefault(name, (args, kwargs))
+
+    for installed in (False, True):
+        monkeypatch.setattr(outputs, "video_writer_installed", lambda i=installed: i)
+        logger, run_dir = Logger(), tmp_path / f"run{installed}"
+        run_dir.mkdir()
+        outputs.write_outputs(result, cfg, run_dir, logger)
+        assert ("add_video" in logger.calls) == installed
+    (tag, frames), kwargs = logger.calls["add_video"]
+    assert tag == "greedy/episode" and np.array_equal(frames, video) and kwargs["fps"] == 10

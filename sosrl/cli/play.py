@@ -1,4 +1,4 @@
-"""``sosrl play RUN_DIR``: episodes of a trained team, as an animation file."""
+"""``sosrl play RUN_DIR``: episodes of a trained team, in a window or as an animation file."""
 
 from __future__ import annotations
 
@@ -8,22 +8,33 @@ from pathlib import Path
 
 from sosrl.cli.common import output_path
 from sosrl.config import ConfigError
+from sosrl.envs.drawing import display_available, pygame_module
 from sosrl.evaluation.recording import SUFFIXES, record, write_animation
+from sosrl.evaluation.window import play_window
 from sosrl.rundir.evaluate import EvalConfig
 from sosrl.rundir.read import greedy_scores, read_run
+
+DEFAULT_OUT = "play.gif"
+"""Where the episodes go without ``--out`` and without a display: inside the run directory."""
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p = sub.add_parser(
         name,
-        help="play episodes of a trained team and write them as a GIF or MP4",
+        help="play episodes of a trained team in a window, or write them as a GIF or MP4",
         description="Play episodes of a run directory's trained networks with the evaluation's "
         "deployment rule (greedy; --noise p: each agent acts at random with probability p; "
-        "--team-size N: a team of N drawn from the run's agents) and write every step as an "
-        "animation.",
+        "--team-size N: a team of N drawn from the run's agents). With a display and no --out, "
+        "in a window (space pause, right arrow step, n next episode, r restart, s sensor "
+        "sectors, q quit); otherwise every step as a frame of an animation file.",
     )
     p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--out", required=True, help="FILE.gif or FILE.mp4 (MP4: the video extra)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="FILE.gif or FILE.mp4 (MP4: the video extra); default: a window where there is a "
+        "display, else RUN_DIR/play.gif",
+    )
     p.add_argument(
         "--run", type=int, default=None, help="which run (default: the best by greedy test)"
     )
@@ -37,10 +48,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    if out.suffix.lower() not in SUFFIXES:
-        raise ConfigError("--out", args.out, "must end in .gif or .mp4")
-    out = output_path(args.out, "--out", out.suffix.lower(), args.force)
+    window = args.out is None and display_available()
+    if window:
+        pygame_module(display=True)  # before any drawing: SDL picks its video driver once
+    value = args.out or str(Path(args.run_dir) / DEFAULT_OUT)
+    if Path(value).suffix.lower() not in SUFFIXES:
+        raise ConfigError("--out", value, "must end in .gif or .mp4")
+    out = None if window else output_path(value, "--out", Path(value).suffix.lower(), args.force)
     for option, value, ok in (
         ("--episodes", args.episodes, args.episodes >= 1),
         ("--fps", args.fps, math.isfinite(args.fps) and args.fps > 0),
@@ -62,9 +76,14 @@ def run(args: argparse.Namespace) -> int:
             "--run", args.run, f"the run directory has runs 0 to {cfg.train.runs - 1}"
         )
     recording = record(cfg, networks, chosen, n, args.episodes, args.noise, args.seed, args.scale)
-    write_animation(recording.frames, out, args.fps)
     ends = ", ".join(
         f"{o} after {k} steps" for o, k in zip(recording.outcomes, recording.lengths, strict=True)
     )
-    print(f"run {chosen} (greedy score {scores[chosen]:.0f}), N = {n}: {ends} -> {out}")
+    about = f"run {chosen} (greedy score {scores[chosen]:.0f}), N = {n}: {ends}"
+    if out is None:
+        print(f"{about}; keys: space pause, → step, n next, r restart, s sectors, q quit")
+        play_window(recording, args.fps, title=f"sosrl play {args.run_dir}")
+        return 0
+    write_animation(recording.frames, out, args.fps)
+    print(f"{about} -> {out}")
     return 0

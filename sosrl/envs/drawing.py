@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,15 +34,26 @@ SECTOR_OFF: Color = (120, 120, 120, 60)
 TRACE: Color = (90, 60, 30)
 
 
-def pygame_module() -> Any:
-    """Import pygame for off-screen drawing (no window, no greeting)."""
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+def pygame_module(display: bool = False) -> Any:
+    """Import pygame for off-screen drawing (no window, no greeting); with ``display``, for a
+    window on the screen there is (the first import decides: SDL reads its video driver once)."""
+    if not display and "pygame" not in sys.modules:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     import pygame
 
     if not pygame.font.get_init():
         pygame.font.init()
     return pygame
+
+
+def display_available() -> bool:
+    """Whether a window can be shown here: a screen, and no headless SDL driver asked for."""
+    if os.environ.get("SDL_VIDEODRIVER", "") in ("dummy", "offscreen"):
+        return False
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class Canvas:

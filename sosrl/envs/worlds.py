@@ -125,17 +125,24 @@ class WorldsEnv(EnvBase):
     def _frame(self, config, pose, regions, sectors, scale: float, caption: str | None):
         """Draw one world's state: the task's ``render_frame``."""
 
-    def render(self, world: int = 0, scale: float = 1.0, caption: str | None = None):
+    def render(
+        self,
+        world: int = 0,
+        scale: float = 1.0,
+        caption: str | None = None,
+        sectors: bool = True,
+    ):
         """An RGB frame ``[H, W, 3]`` (uint8) of world ``world``'s current state: walls,
-        obstacles or target, the box, the agents on their regions and the lit sectors."""
+        obstacles or target, the box, the agents on their regions and (``sectors``) the lit
+        sensor sectors."""
         if not 0 <= world < self.num_envs:
             raise IndexError(f"world must be in [0, {self.num_envs}), got {world}")
-        sectors = self._obs[world, : self._n_sectors].tolist()
+        lit = self._obs[world, : self._n_sectors].tolist() if sectors else None
         return self._frame(
             self.config,
             self._pose[world].cpu(),
             self._region[world].tolist(),
-            sectors,
+            lit,
             scale=scale,
             caption=caption,
         )

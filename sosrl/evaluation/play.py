@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from sosrl.envs.step import Outcome
@@ -56,7 +57,7 @@ def play(
     max_steps: int,
     noise: float = 0.0,
     generator: torch.Generator | None = None,
-    on_step: Callable[[EnvBase, int], None] | None = None,
+    on_step: Callable[[EnvBase, int, TensorDictBase], None] | None = None,
 ) -> EpisodeResult:
     """Run ``net`` in every world of ``env`` until each world's first episode ends.
 
@@ -68,8 +69,9 @@ def play(
         noise: probability p that an agent takes a uniform random action instead of its greedy
             one, independently per agent and step.
         generator: draws the noise (CPU); required when ``noise > 0``.
-        on_step: called with the env and the step count after the reset (0) and after every
-            step while some world's episode is open (a recorder draws its frames there).
+        on_step: called with the env, the step count and the step's data (``next``: its
+            reward terms and outcome under ``info``) after the reset (0, the reset's data) and
+            after every step while some world's episode is open (a recorder draws there).
 
     Worlds that finished keep being stepped but are no longer counted.
     """
@@ -92,7 +94,7 @@ def play(
     open_ = torch.ones(w, dtype=torch.bool)
     poses = [td.get(("info", "box_pose")).cpu()]
     if on_step is not None:
-        on_step(env, 0)
+        on_step(env, 0, td)
     for step in range(1, max_steps + 1):
         action = greedy_actions(net, td.get(("agents", "observation")))
         if noise > 0:
@@ -110,7 +112,7 @@ def play(
         poses.append(torch.where(open_[:, None], pose, poses[-1]))
         open_ &= ~done
         if on_step is not None:
-            on_step(env, step)
+            on_step(env, step, nxt)
         if not open_.any():
             break
         td = nxt

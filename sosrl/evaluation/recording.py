@@ -10,7 +10,7 @@ ffmpeg plugin, the ``video`` extra).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +30,16 @@ SUFFIXES = (".gif", ".mp4")
 
 @dataclass
 class Recording:
-    """The frames ``[H, W, 3]`` of each episode, and how each ended."""
+    """The frames ``[H, W, 3]`` of each episode (with the sensor's sectors lit, and without),
+    what each step gave, and how each episode ended."""
 
     episodes: list[list[np.ndarray]]
     outcomes: list[str]
     lengths: list[int]
+    plain: list[list[np.ndarray]] = field(default_factory=list)
+    """The same frames without the lit sectors."""
+    notes: list[list[list[str]]] = field(default_factory=list)
+    """Per episode and frame: lines of text (step, reward terms, outcome, each agent's push)."""
 
     @property
     def frames(self) -> list[np.ndarray]:
@@ -72,16 +77,44 @@ def record(
         team = team_of(networks, run, n_agents, gen)
         env = make_env(cfg.task, 1, n_agents, env_cfg, seed=seed + e)
         frames: list[np.ndarray] = []
+        plain: list[np.ndarray] = []
+        notes: list[list[str]] = []
 
-        def draw(env, step: int, e: int = e, frames: list = frames) -> None:
+        def draw(env, step: int, td, e: int = e, frames=frames, plain=plain, notes=notes) -> None:
             caption = f"run {run}, N = {n_agents}, p = {noise:g}: episode {e + 1}, step {step}"
             frames.append(env.render(0, scale=scale, caption=caption))
+            plain.append(env.render(0, scale=scale, caption=caption, sectors=False))
+            notes.append(_notes(td, step))
 
         result = play(env, team, env_cfg.max_steps, noise, gen, on_step=draw)
         out.episodes.append(frames)
+        out.plain.append(plain)
+        out.notes.append(notes)
         out.outcomes.append(Outcome(int(result.outcome[0])).name.lower())
         out.lengths.append(int(result.length[0]))
     return out
+
+
+PUSHES = ("1", "2", "3", "4", "5", "6")
+"""The push regions' names (SPEC §2 table: action k is region k + 1)."""
+
+
+def _notes(td, step: int) -> list[str]:
+    """The overlay's lines for one step's data (world 0)."""
+    info = td.get("info")
+    terms = [
+        f"{k.removeprefix('reward_')} {float(info.get(k)[0]):+.2f}"
+        for k in info.keys()
+        if isinstance(k, str) and k.startswith("reward_")
+    ]
+    outcome = Outcome(int(info.get("outcome")[0])).name.lower()
+    region = td.get(("agents", "region"), None) if step else None
+    pushes = "" if region is None else " ".join(PUSHES[int(r)] for r in region[0])
+    return [
+        f"step {step}" + (f"   {outcome}" if outcome != "running" else ""),
+        "   ".join(terms) if step else "start",
+        f"pushes (region per agent): {pushes}" if pushes else "",
+    ]
 
 
 def write_animation(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
