@@ -64,12 +64,6 @@ def output_path(value: str, field: str, suffix: str, force: bool = False) -> Pat
     return path
 
 
-def output_folder(value: str, field: str) -> Path:
-    """Check a folder to write into before any work: a folder, or one that can be made (no
-    part of its path is a file)."""
-    return check_folder(value, field)
-
-
 RUN_FILES = frozenset(
     {*OUTPUTS, CONFIG, PACK_RECORD, STUDY_RECORD, CELL_VALUES, TASK_RECORD, ERROR_RECORD, LEASE}
 )

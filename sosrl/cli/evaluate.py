@@ -6,10 +6,10 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from sosrl.cli.common import output_folder, require_device
+from sosrl.cli.common import require_device
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
-from sosrl.files import make_folder, write_table
+from sosrl.files import check_folder, make_folder, write_table
 from sosrl.progress import note, progress_bar
 from sosrl.rundir.evaluate import EvalConfig, evaluate_run
 from sosrl.rundir.layout import EVAL, EVAL_TABLE, TENSORBOARD
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--device", args.device, "the run's pymunk back-end runs on the CPU only")
     if args.sets is None:  # SPEC §4: the task's own count
         spec = dataclasses.replace(spec, sets=get_task(cfg.task).test_sets)
-    out = output_folder(args.out, "--out") if args.out else run_dir / EVAL
+    out = check_folder(args.out, "--out") if args.out else run_dir / EVAL
     held = [out / f"{EVAL_TABLE}{ext}" for ext in (".csv", ".json")]
     if any(p.exists() for p in held) and not args.force:
         raise ConfigError("--out", str(out), "already holds results.csv; add --force to replace")

@@ -20,6 +20,7 @@ from sosrl.cli.common import (
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.experiment import ExperimentConfig, load_configs, values_name
+from sosrl.files import check_folder
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
@@ -28,7 +29,6 @@ from sosrl.rundir.layout import (
     PACK_RECORD,
     SUMMARY,
     TRAJECTORY,
-    check_out_dir,
     create_pack_dir,
     create_run_dir,
     read_pack_record,
@@ -101,7 +101,7 @@ def _new_runs(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfig, Pa
     configs = load_configs(*split_config_args(args.config, default=QUICK_PRESET))
     base = configs[0][1]
     name = base.train.name or default_run_name(base)
-    check_out_dir(base.train.out_dir)
+    check_folder(base.train.out_dir, "train.out_dir")
     if len(configs) > 1:
         Pack(tuple(cfg for _, cfg in configs))  # they can train as one (else a clear error)
     _checked([cfg for _, cfg in configs])

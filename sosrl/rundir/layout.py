@@ -73,12 +73,6 @@ OUTPUTS = (CHECKPOINT, EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
 """The files a training writes into its run directory (a pack directory: the checkpoint)."""
 
 
-def check_out_dir(out_dir: str | Path, field: str = "train.out_dir") -> Path:
-    """Refuse, before anything is made, a folder for run directories that is a file or lies
-    under one."""
-    return check_folder(out_dir, field)
-
-
 @contextmanager
 def training_lock(folder: Path) -> Iterator[None]:
     """Hold ``folder`` (a run or pack directory) for one training at a time: a second
@@ -110,7 +104,7 @@ def remove_leftovers(folder: Path, fresh: bool) -> None:
 
 
 def _claim(folder: Path, name: str, marker: str, text: str) -> Path:
-    check_out_dir(folder.parent)
+    check_folder(folder.parent, "train.out_dir")
     if folder.exists() and not folder.is_dir():
         raise ConfigError("train.name", name, f"{folder} is a file, not a run directory")
     if folder.exists():  # a claim killed before its marker appeared left only this
