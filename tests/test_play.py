@@ -133,12 +133,14 @@ def test_without_a_display_or_out_the_episodes_go_into_the_run_directory(trained
 
 def test_the_best_runs_greedy_episode_goes_to_tensorboard_as_a_video(tmp_path, monkeypatch):
     import sosrl.rundir.outputs as outputs
+    from sosrl.evaluation import recording
     from sosrl.trainers import train
 
     cfg = load_config("box_pushing", [*EASY_LAYOUT, "train.runs=2", "train.episodes=4"])
     result = train(cfg)
-    video = outputs.greedy_video(result, cfg)
     best = int((100.0 * result.greedy.success.float()).argmax())  # the trajectory's run
+    assert outputs.best_run(result, cfg) == best
+    video = recording.greedy_video(cfg, result.networks, best)
     assert video.dtype == np.uint8 and video.shape[0] == 1 and video.shape[2:] == (3, 240, 300)
     assert video.shape[1] == int(result.greedy.length[best]) + 1  # the start and every step
 
@@ -150,10 +152,63 @@ def test_the_best_runs_greedy_episode_goes_to_tensorboard_as_a_video(tmp_path, m
             return lambda *args, **kwargs: self.calls.setdefault(name, (args, kwargs))
 
     for installed in (False, True):
-        monkeypatch.setattr(outputs, "video_writer_installed", lambda i=installed: i)
+        monkeypatch.setattr(recording, "video_writer_installed", lambda i=installed: i)
         logger, run_dir = Logger(), tmp_path / f"run{installed}"
         run_dir.mkdir()
         outputs.write_outputs(result, cfg, run_dir, logger)
         assert ("add_video" in logger.calls) == installed
     (tag, frames), kwargs = logger.calls["add_video"]
     assert tag == "greedy/episode" and np.array_equal(frames, video) and kwargs["fps"] == 10
+
+
+def tensorboard_videos(log_dir) -> dict[str, list[tuple[int, bytes, int, int]]]:
+    """Each image tag of a TensorBoard log: ``(step, encoded bytes, width, height)``."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(log_dir), size_guidance={"images": 0})
+    events.Reload()
+    return {
+        tag: [(e.step, e.encoded_image_string, e.width, e.height) for e in events.Images(tag)]
+        for tag in events.Tags()["images"]
+    }
+
+
+def test_eval_video_films_every_evaluation_hook_into_tensorboard_without_changing_training(
+    tmp_path,
+):
+    pytest.importorskip("moviepy", reason="the video extra (in dev) writes TensorBoard videos")
+    argv = ["train", *EASY_LAYOUT, "train.runs=2", "train.episodes=6", f"train.out_dir={tmp_path}"]
+    filmed = [*argv, "train.eval_every=2", "train.eval_video=true", "train.name=filmed"]
+    assert main([*filmed, "--no-progress"]) == 0
+    assert main([*argv, "train.eval_every=2", "train.name=plain", "--no-progress"]) == 0
+    videos = tensorboard_videos(tmp_path / "filmed" / "tb")
+    hooks = videos["eval/greedy_episode"]
+    # Episodes 2 and 4 during training, and the final networks at the end (episode 6).
+    assert len(hooks) == 3 and sorted({step for step, *_ in hooks}) == [s for s, *_ in hooks]
+    (end,) = videos["greedy/episode"]
+    for _, data, width, height in [*hooks, end]:
+        assert data.startswith(b"GIF8") and (width, height) == (300, 240)  # half the world
+    assert "eval/greedy_episode" not in tensorboard_videos(tmp_path / "plain" / "tb")
+    # Filming plays in worlds of its own: the trained networks are byte for byte the same.
+    for name in ("networks.pt", "summary.json"):
+        assert (tmp_path / "filmed" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ([], "train.eval_video: films the evaluation hooks: set train.eval_every too (got True)"),
+        (["train.eval_every=2"], 'needs moviepy<2: pip install -e ".[video]"'),
+    ],
+)
+def test_eval_video_without_hooks_or_moviepy_is_refused_before_training(
+    tmp_path, capsys, monkeypatch, extra, message
+):
+    from sosrl.evaluation import recording
+
+    monkeypatch.setattr(recording, "video_writer_installed", lambda: False)
+    argv = ["train", *EASY_LAYOUT, "train.eval_video=true", *extra, f"train.out_dir={tmp_path}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # no run directory made

@@ -29,6 +29,19 @@ scales:
       team_sizes: []
       sets: 8
       episodes: 20
+  medium:           # the full grid, 16 runs a cell, about two hours on 2 cores with
+    overrides:      # --cluster local (see the budget note in docs/studies.md)
+      env.max_steps: 150
+      train.runs: 16
+      train.episodes: 400
+      train.eps_end: 0.05
+      train.eps_steps: 10000
+      train.compile: true
+    eval:
+      noise: [0.1]
+      team_sizes: []
+      sets: 16
+      episodes: 50
   paper:
     overrides:
       train.runs: 100

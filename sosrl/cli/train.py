@@ -19,6 +19,7 @@ from sosrl.cli.common import (
 )
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
+from sosrl.evaluation.recording import require_video_writer
 from sosrl.experiment import ExperimentConfig, load_configs, values_name
 from sosrl.files import check_folder
 from sosrl.rundir.layout import (
@@ -86,11 +87,13 @@ def _resume_target(args: argparse.Namespace) -> tuple[list[tuple[ExperimentConfi
 
 def _checked(configs: list[ExperimentConfig]) -> None:
     """What a config alone cannot say: the device is here, a compiler for ``torch.compile``,
-    memory for the training."""
+    moviepy for ``train.eval_video``, memory for the training."""
     for cfg in configs:
         require_device(cfg.train.device, "train.device")
         if cfg.train.compile:
             require_compiler(cfg.train.device, "train.compile")
+        if cfg.train.eval_video:
+            require_video_writer("train.eval_video")
     check_fits(configs)
 
 

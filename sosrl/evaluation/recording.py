@@ -10,6 +10,7 @@ ffmpeg plugin, the ``video`` extra).
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import torch
 
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import Outcome
-from sosrl.errors import InputError
+from sosrl.errors import ConfigError, InputError
 from sosrl.evaluation.deployment import draw_teams
 from sosrl.evaluation.play import play
 from sosrl.files import atomic_write
@@ -93,6 +94,35 @@ def record(
         out.outcomes.append(Outcome(int(result.outcome[0])).name.lower())
         out.lengths.append(int(result.length[0]))
     return out
+
+
+VIDEO_FPS = 10
+"""Frames a second of a TensorBoard video of a greedy episode."""
+
+
+def video_writer_installed() -> bool:
+    """Whether TensorBoard can write a video here: ``SummaryWriter.add_video`` needs moviepy
+    below 2 (the ``video`` extra)."""
+    return importlib.util.find_spec("moviepy") is not None
+
+
+def require_video_writer(field: str) -> None:
+    """Refuse a TensorBoard video (``field`` asks for one) where moviepy is missing, before
+    any work."""
+    if not video_writer_installed():
+        raise ConfigError(
+            field, True, 'a TensorBoard video needs moviepy<2: pip install -e ".[video]"'
+        )
+
+
+def greedy_video(
+    cfg: ExperimentConfig, networks: BatchedDuelingQNet, run: int, scale: float = 0.5
+) -> np.ndarray:
+    """Run ``run``'s greedy episode, one frame per step and the start, ``[1, T + 1, 3, H, W]``
+    (uint8) as ``SummaryWriter.add_video`` takes it, at ``scale`` of the world's size. Greedy
+    play is deterministic, so this is the episode of the run's greedy test."""
+    recording = record(cfg, networks, run, cfg.n_agents, 1, scale=scale)
+    return np.stack(recording.episodes[0]).transpose(0, 3, 1, 2)[None]
 
 
 PUSHES = ("1", "2", "3", "4", "5", "6")

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from sosrl.envs.drawing import save_png
 from sosrl.envs.registry import get_task
 from sosrl.envs.step import Outcome
-from sosrl.evaluation.recording import record
+from sosrl.evaluation import recording
 from sosrl.experiment import resolved
 from sosrl.files import write_json
 from sosrl.modules.saving import save_networks
@@ -33,8 +30,9 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, run_dir: Path, log
     save_png(frame, run_dir / TRAJECTORY)
     if logger is not None:
         logger.add_image("greedy/trajectory", frame, dataformats="HWC")
-        if video_writer_installed():  # TensorBoard writes videos through moviepy
-            logger.add_video("greedy/episode", greedy_video(result, cfg), fps=VIDEO_FPS)
+        if recording.video_writer_installed():  # TensorBoard writes videos through moviepy
+            video = recording.greedy_video(cfg, result.networks, best_run(result, cfg))
+            logger.add_video("greedy/episode", video, fps=recording.VIDEO_FPS)
         flat = {
             k: v
             for k, v in _flatten(resolved(cfg)).items()
@@ -68,35 +66,21 @@ def summary_of(result: TrainResult, cfg: ExperimentConfig) -> dict[str, Any]:
     }
 
 
+def best_run(result: TrainResult, cfg: ExperimentConfig) -> int:
+    """The run of the highest greedy score (the first of equals): the one drawn and filmed."""
+    return int(get_task(cfg.task).score(result.greedy).argmax())
+
+
 def trajectory_picture(result: TrainResult, cfg: ExperimentConfig):
     """The motion trace ``[H, W, 3]`` of the best greedy episode (a successful one where there
     is one)."""
     task = get_task(cfg.task)
     g = result.greedy
-    run = int(task.score(g).argmax())
+    run = best_run(result, cfg)
     steps = int(g.length[run])
     outcome = Outcome(int(g.outcome[run])).name.lower()
     caption = f"greedy, run {run}, N = {cfg.n_agents}: {outcome}, {steps} steps"
     return task.render_trace(cfg.env, g.poses[run, : steps + 1], caption=caption)
-
-
-VIDEO_FPS = 10
-"""Frames a second of the greedy episode's TensorBoard video."""
-
-
-def video_writer_installed() -> bool:
-    """Whether TensorBoard can write a video here (it needs moviepy < 2: the ``video``
-    extra); without it the run's TensorBoard log has the trajectory picture only."""
-    return importlib.util.find_spec("moviepy") is not None
-
-
-def greedy_video(result: TrainResult, cfg: ExperimentConfig) -> np.ndarray:
-    """A greedy episode of the best run, one frame per step, ``[1, T, 3, H, W]`` (uint8), as
-    ``SummaryWriter.add_video`` takes it. Greedy play is deterministic, so this is the
-    episode of the run's greedy test."""
-    run = int(get_task(cfg.task).score(result.greedy).argmax())
-    recording = record(cfg, result.networks, run, cfg.n_agents, 1, scale=0.5)
-    return np.stack(recording.episodes[0]).transpose(0, 3, 1, 2)[None]
 
 
 def _flatten(data: dict, prefix: str = "") -> dict:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Protocol
 
 from sosrl.config import ConfigError, dump_yaml, load_yaml, to_dict
+from sosrl.evaluation.recording import require_video_writer
 from sosrl.files import make_folder, write_text
 from sosrl.progress import note, progress_bar
 from sosrl.rundir.layout import CHECKPOINT, CONFIG
@@ -160,6 +161,8 @@ def run_study(
     if isinstance(backend, LocalBackend):  # a cluster's workers are sized by their limits
         for cell in planned(study, scale, overrides, out)[1]:
             check_fits([cell.config])
+            if cell.config.train.eval_video:
+                require_video_writer("train.eval_video")
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
     backend.probe(study_dir)

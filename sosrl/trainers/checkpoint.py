@@ -53,7 +53,7 @@ KEYS = (
 )
 """What every checkpoint holds (:func:`read_checkpoint` refuses a file that lacks any)."""
 
-NOT_TRAINED = ("out_dir", "name", "log_every", "log_per_run", "checkpoint_every")
+NOT_TRAINED = ("out_dir", "name", "log_every", "log_per_run", "checkpoint_every", "eval_video")
 """``train`` fields that change where a run lies or what it logs and when it saves, not what
 it trains: a run directory (or a study) moved elsewhere, or logged more often, resumes."""
 

@@ -67,6 +67,9 @@ class TrainConfig:
     eval_noise: float = 0.1
     eval_sets: int = 10
     eval_episodes: int = 20
+    eval_video: bool = False
+    """At each evaluation hook, the greedy episode of the run of the best greedy score now as a
+    TensorBoard video (``eval/greedy_episode``); needs moviepy < 2 (the ``video`` extra)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"
@@ -126,6 +129,12 @@ class TrainConfig:
             f"{p}eval_team_sizes",
             self.eval_team_sizes,
             "team sizes must be integers >= 1",
+        )
+        check(
+            not self.eval_video or self.eval_every >= 1,
+            f"{p}eval_video",
+            self.eval_video,
+            "films the evaluation hooks: set train.eval_every too",
         )
         check("/" not in self.name, f"{p}name", self.name, "must be a plain folder name")
 

@@ -134,8 +134,9 @@ def train_pack(
                 done = int(log.count[sl].min())
                 if hooks_of[c] and tc.eval_every and done >= next_eval[c]:
                     if not log.finished[sl].all():  # at the end the final hook runs instead
-                        ctx = HookContext(cells[c], _cell_nets(net, pack, c), step, done, False)
-                        values = run_hooks(hooks_of[c], ctx, loggers[c])
+                        nets = _cell_nets(net, pack, c)
+                        ctx = HookContext(cells[c], nets, step, done, False, loggers[c])
+                        values = run_hooks(hooks_of[c], ctx)
                         learner.evaluations[c].append({"env_steps": step, **values})
                     next_eval[c] += tc.eval_every
             if step % tc.log_every == 0 and writers:
@@ -161,8 +162,8 @@ def train_pack(
         final = _cell_nets(learner.final, pack, c)
         history, steps = learner.evaluations[c], learner.finished_at[c]
         if hooks_of[c]:
-            ctx = HookContext(cell, final, steps, log.budget, final=True)
-            values = run_hooks(hooks_of[c], ctx, loggers[c])
+            ctx = HookContext(cell, final, steps, log.budget, True, loggers[c])
+            values = run_hooks(hooks_of[c], ctx)
             history.append({"env_steps": steps, **values})
         greedy = greedy_test_of(cell, final, cell.seed, cell.train.device)
         episodes = log if len(cells) == 1 else log.of_runs(sl)
