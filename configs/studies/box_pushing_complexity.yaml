@@ -33,9 +33,9 @@ scales:
     overrides:      # --cluster local (see the budget note in docs/studies.md)
       env.max_steps: 150
       train.runs: 16
-      train.episodes: 400
+      train.episodes: 500
       train.eps_end: 0.05
-      train.eps_steps: 10000
+      train.eps_steps: 4000
       train.compile: true
     eval:
       noise: [0.1]
