@@ -222,9 +222,15 @@ def test_study_presets_plan():
     ):
         study = load_study(name)
         quick, paper = plan(study, "quick", []), plan(study, "paper", [])
+        medium = plan(study, "medium", [])
         assert 1 <= len(quick) < len(paper)
         assert all(c.config.train.runs == 100 for c in paper)
         assert all(c.config.train.episodes == 16000 for c in paper)
+        # medium: the paper's grid with fewer runs and episodes, compiled (the fastest setting)
+        assert [c.id for c in medium] == [c.id for c in paper]
+        assert all(8 <= c.config.train.runs <= 16 for c in medium), name
+        assert all(c.config.train.episodes < 16000 and c.config.train.compile for c in medium)
+        assert all(c.config.env.max_steps <= 500 for c in medium)
     assert len(plan(load_study("box_pushing_w_f"), "paper", [])) == 50
     sa = plan(load_study("self_assembly_team_sizes"), "paper", [])
     assert [c.config.n_agents for c in sa] == list(range(4, 41, 4))

@@ -28,6 +28,19 @@ scales:
       team_sizes: []
       sets: 8
       episodes: 20
+  medium:           # the complexity study's medium budget: 16 runs x 500 episodes of at most
+    overrides:      # 150 steps, ε annealed over 4,000 steps; about two hours on 2 cores with
+      env.max_steps: 150      # --cluster local (estimated; docs/studies.md#the-medium-scale)
+      train.runs: 16
+      train.episodes: 500
+      train.eps_end: 0.05
+      train.eps_steps: 4000
+      train.compile: true
+    eval:
+      noise: [0.1]
+      team_sizes: []
+      sets: 16
+      episodes: 50
   paper:
     overrides:
       train.runs: 100

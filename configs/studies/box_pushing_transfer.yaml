@@ -23,6 +23,16 @@ scales:
       team_sizes: [1, 3, 6, 9]
       sets: 6
       episodes: 20
+  medium:           # every cell: 16 runs x 3,000 episodes of the paper's setting (its 500-step
+    overrides:      # limit and 100,000-step annealing), where N = 5's learning curve has all
+      train.runs: 16          # but flattened (docs/studies.md#the-medium-scale); about two
+      train.episodes: 3000    # hours on 2 cores with --cluster local (estimated)
+      train.compile: true
+    eval:
+      noise: [0.1]
+      team_sizes: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+      sets: 16
+      episodes: 50
   paper:
     overrides:
       train.runs: 100

@@ -22,6 +22,15 @@ scales:
     eval:
       sets: 6
       episodes: 20
+  medium:           # the team-size study's medium budget (3,000 episodes of the paper's
+    overrides:      # setting) with 8 runs a cell: the five W_f cells of a team size train as one
+      train.runs: 8           # (packed); about two hours on 2 cores with --cluster local
+      train.episodes: 3000    # (estimated; docs/studies.md#the-medium-scale)
+      train.compile: true
+    eval:
+      noise: [0.1]
+      sets: 8
+      episodes: 50
   paper:
     overrides:
       train.runs: 100

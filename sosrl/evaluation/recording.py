@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sosrl.envs.registry import make_env
+from sosrl.envs.registry import get_task, make_env
 from sosrl.envs.step import Outcome
 from sosrl.errors import ConfigError, InputError
 from sosrl.evaluation.deployment import draw_teams
@@ -25,6 +25,7 @@ from sosrl.evaluation.play import play
 from sosrl.files import atomic_write
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.config import ExperimentConfig, episode_env
+from sosrl.trainers.hooks import HookContext, cpu_copy, greedy_test_of
 
 SUFFIXES = (".gif", ".mp4")
 
@@ -123,6 +124,24 @@ def greedy_video(
     play is deterministic, so this is the episode of the run's greedy test."""
     recording = record(cfg, networks, run, cfg.n_agents, 1, scale=scale)
     return np.stack(recording.episodes[0]).transpose(0, 3, 1, 2)[None]
+
+
+class VideoHook:
+    """An evaluation hook (:mod:`sosrl.trainers.hooks`) for ``train.eval_video``: the greedy
+    episode of the run of the best greedy score now, as a TensorBoard video
+    ``eval/greedy_episode`` at the hook's env step. It plays in worlds of its own, seeded by
+    the cell's seed, so filming does not change the training; it returns no scalars, and does
+    nothing for a cell without ``train.eval_video`` or without a log."""
+
+    def __call__(self, ctx: HookContext) -> dict[str, float]:
+        cfg = ctx.cfg
+        if ctx.logger is None or not cfg.train.eval_video:
+            return {}
+        nets = cpu_copy(ctx.networks)
+        run = int(get_task(cfg.task).score(greedy_test_of(cfg, nets, cfg.seed)).argmax())
+        video = greedy_video(cfg, nets, run)
+        ctx.logger.add_video("eval/greedy_episode", video, ctx.env_steps, fps=VIDEO_FPS)
+        return {}
 
 
 PUSHES = ("1", "2", "3", "4", "5", "6")

@@ -69,7 +69,8 @@ class TrainConfig:
     eval_episodes: int = 20
     eval_video: bool = False
     """At each evaluation hook, the greedy episode of the run of the best greedy score now as a
-    TensorBoard video (``eval/greedy_episode``); needs moviepy < 2 (the ``video`` extra)."""
+    TensorBoard video (``eval/greedy_episode``) in the run directory's log
+    (:class:`sosrl.evaluation.recording.VideoHook`); needs moviepy < 2 (the ``video`` extra)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"

@@ -23,7 +23,6 @@ import torch
 
 from sosrl.envs.registry import get_task, make_env
 from sosrl.evaluation.play import EpisodeResult, greedy_test
-from sosrl.evaluation.recording import VIDEO_FPS, greedy_video
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.trainers.config import ExperimentConfig, episode_env
@@ -121,24 +120,6 @@ class TransferHook:
         return out
 
 
-class VideoHook:
-    """The greedy episode of the run of the best greedy score now, as a TensorBoard video
-    ``eval/greedy_episode`` at the hook's env step (``train.eval_video``). It plays in worlds of
-    its own, so filming does not change the training; it returns no scalars."""
-
-    def __init__(self, seed: int = 0):
-        self.seed = seed
-
-    def __call__(self, ctx: HookContext) -> dict[str, float]:
-        if ctx.logger is None:
-            return {}
-        cfg, nets = ctx.cfg, cpu_copy(ctx.networks)
-        run = int(get_task(cfg.task).score(greedy_test_of(cfg, nets, self.seed)).argmax())
-        video = greedy_video(cfg, nets, run)
-        ctx.logger.add_video("eval/greedy_episode", video, ctx.env_steps, fps=VIDEO_FPS)
-        return {}
-
-
 def stock_hooks(cfg: ExperimentConfig) -> list[EvalHook]:
     """The hooks ``train.eval_*`` asks for (none when ``train.eval_every`` is 0)."""
     tc = cfg.train
@@ -151,8 +132,6 @@ def stock_hooks(cfg: ExperimentConfig) -> list[EvalHook]:
                 tc.eval_team_sizes, tc.eval_noise, tc.eval_sets, tc.eval_episodes, seed=cfg.seed
             )
         )
-    if tc.eval_video:
-        hooks.append(VideoHook(seed=cfg.seed))
     return hooks
 
 
