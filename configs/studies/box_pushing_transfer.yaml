@@ -23,10 +23,12 @@ scales:
       team_sizes: [1, 3, 6, 9]
       sets: 6
       episodes: 20
-  medium:           # every cell: 16 runs x 3,000 episodes of the paper's setting (its 500-step
-    overrides:      # limit and 100,000-step annealing), where N = 5's learning curve has all
-      train.runs: 16          # but flattened (docs/studies.md#the-medium-scale); about two
-      train.episodes: 3000    # hours on 2 cores with --cluster local (estimated)
+  medium:           # every cell: 16 runs x 3,000 episodes with the paper's 500-step limit and
+    overrides:      # ε annealed over 15,000 steps (a team of 10 plays 3,000 episodes in about
+      train.runs: 16          # 30,000 steps); about two hours on 2 cores with --cluster local
+      train.episodes: 3000    # (estimated, not timed: docs/studies.md#the-medium-scale)
+      train.eps_end: 0.05
+      train.eps_steps: 15000
       train.compile: true
     eval:
       noise: [0.1]

@@ -22,10 +22,12 @@ scales:
     eval:
       sets: 6
       episodes: 20
-  medium:           # the team-size study's medium budget (3,000 episodes of the paper's
-    overrides:      # setting) with 8 runs a cell: the five W_f cells of a team size train as one
-      train.runs: 8           # (packed); about two hours on 2 cores with --cluster local
-      train.episodes: 3000    # (estimated; docs/studies.md#the-medium-scale)
+  medium:           # the team-size study's medium budget (3,000 episodes, ε annealed over
+    overrides:      # 15,000 steps) with 8 runs a cell: the five W_f cells of a team size train
+      train.runs: 8           # as one (packed); about two hours on 2 cores with --cluster local
+      train.episodes: 3000    # (estimated, not timed: docs/studies.md#the-medium-scale)
+      train.eps_end: 0.05
+      train.eps_steps: 15000
       train.compile: true
     eval:
       noise: [0.1]

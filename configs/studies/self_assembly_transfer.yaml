@@ -22,13 +22,13 @@ scales:
       team_sizes: [4, 8, 12]
       sets: 4
       episodes: 10
-  medium:           # 8 runs x 500 episodes of at most 100 steps, ε annealed over 10,000 steps;
+  medium:           # 8 runs x 500 episodes of at most 100 steps, ε annealed over 4,000 steps;
     overrides:      # about two hours on 2 cores with --cluster local (estimated from the
       env.max_steps: 100      # measured throughput; docs/studies.md#the-medium-scale)
       train.runs: 8
       train.episodes: 500
       train.eps_end: 0.05
-      train.eps_steps: 10000
+      train.eps_steps: 4000
       train.compile: true
     eval:
       noise: [0.1]
