@@ -17,7 +17,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from sosrl.evaluation.recording import VideoHook
+from sosrl.evaluation.recording import VideoHook, require_video_writer
 from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD, remove_leftovers, training_lock
 from sosrl.rundir.outputs import write_outputs
 from sosrl.trainers.checkpoint import check_belongs, checkpoint_step
@@ -76,6 +76,7 @@ def train_runs(
         loggers = [writer(d) for d in run_dirs]
         pack_logger = None if pack_dir in run_dirs else writer(pack_dir)
         if any(cfg.train.eval_video for cfg, _ in cells):  # films the cells that ask for it
+            require_video_writer("train.eval_video")  # e.g. a cluster worker without moviepy
             hooks = [*hooks, VideoHook()]
         results = train_pack_of(
             Pack(tuple(cfg for cfg, _ in cells)),
