@@ -29,8 +29,9 @@ scales:
       team_sizes: []
       sets: 8
       episodes: 20
-  medium:           # the full grid, 16 runs a cell, about two hours on 2 cores with
-    overrides:      # --cluster local (see the budget note in docs/studies.md)
+  medium:           # the full grid, 16 runs x 500 episodes: 69 min on 2 cores with --cluster
+    overrides:      # local (measured). The k = 0 curves of N = 2-6 still rise at 500 episodes
+                    # and large teams get few env steps (docs/studies.md#the-medium-scale)
       env.max_steps: 150
       train.runs: 16
       train.episodes: 500
