@@ -41,20 +41,42 @@ def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
     return (c[..., window:] - c[..., :-window]) / window
 
 
+def episodes_of_every_run(series: np.ndarray) -> int:
+    """How many leading episodes of ``series`` ``[runs, episodes]`` every run has (NaN marks
+    the episodes a run did not play: one stopped by an env-step budget)."""
+    return int(np.cumprod((~np.isnan(series)).all(0)).sum())
+
+
 def curve_with_sem(series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A learning curve of ``series`` ``[runs, episodes]`` (SPEC §4: mean ± SEM over runs).
 
     Each run's curve is smoothed first (a moving mean over 1/50 of the episodes), then the mean
     and its SEM are taken over runs: the band is the SEM of the smoothed mean, which a
     smoothing of per-episode SEMs would overstate. Returns ``(episode, mean, sem)``; the SEM
-    is NaN with a single run (no spread to estimate).
+    is NaN with a single run (no spread to estimate). Runs stopped by an env-step budget have
+    NaN past their last episode: the curve ends where the run with the fewest episodes ends,
+    so that every point is a mean over the same runs (the survivors of a longer curve would be
+    the runs of the shortest episodes, not a sample of all).
     """
+    series = series[:, : episodes_of_every_run(series)]
     runs, episodes = series.shape
     w = max(1, episodes // 50)
     smooth = moving_mean(series, w)
     mean = smooth.mean(0)
     sem = smooth.std(0, ddof=1) / np.sqrt(runs) if runs > 1 else np.full_like(mean, np.nan)
     return np.arange(len(mean)) + w // 2, mean, sem
+
+
+def final_mean(series: np.ndarray) -> float:
+    """The mean over runs of each run's mean over the last tenth of its own episodes (at least
+    one) of ``series`` ``[runs, episodes]``, NaN past a run's last episode; NaN when no run
+    has an episode."""
+    played = (~np.isnan(series)).sum(1)  # [runs]
+    means = []
+    for run, n in enumerate(played):
+        if n:
+            means.append(series[run, n - max(1, n // 10) : n].mean())
+    return float(np.mean(means)) if means else float("nan")
 
 
 def magic_team_size(

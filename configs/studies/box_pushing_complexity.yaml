@@ -29,14 +29,16 @@ scales:
       team_sizes: []
       sets: 8
       episodes: 20
-  medium:           # the full grid, 16 runs x 500 episodes: 69 min on 2 cores with --cluster
-    overrides:      # local (measured). The k = 0 curves of N = 2-6 still rise at 500 episodes
-                    # and large teams get few env steps (docs/studies.md#the-medium-scale)
+  medium:           # the full grid, 16 runs x 30,000 env steps each (the step budget ends
+    overrides:      # every run; an episode budget gave small teams ten times the updates of
+                    # large ones). Learning curves measured in env steps flatten by 20,000-30,000
+                    # steps for teams of 1-10 (docs/studies.md#the-medium-scale)
       env.max_steps: 150
       train.runs: 16
-      train.episodes: 500
+      train.episodes: 10000
+      train.env_steps: 30000
       train.eps_end: 0.05
-      train.eps_steps: 4000
+      train.eps_steps: 10000
       train.compile: true
     eval:
       noise: [0.1]

@@ -28,13 +28,14 @@ scales:
       team_sizes: []
       sets: 8
       episodes: 20
-  medium:           # the complexity study's medium budget: 16 runs x 500 episodes of at most
-    overrides:      # 150 steps, ε annealed over 4,000 steps; about two hours on 2 cores with
-      env.max_steps: 150      # --cluster local (estimated; docs/studies.md#the-medium-scale)
+  medium:           # the complexity study's medium budget: 16 runs x 30,000 env steps of
+    overrides:      # episodes of at most 150 steps, ε annealed over 10,000 steps (estimated,
+      env.max_steps: 150      # not timed: layouts do not pack; docs/studies.md#the-medium-scale)
       train.runs: 16
-      train.episodes: 500
+      train.episodes: 10000
+      train.env_steps: 30000
       train.eps_end: 0.05
-      train.eps_steps: 4000
+      train.eps_steps: 10000
       train.compile: true
     eval:
       noise: [0.1]

@@ -53,7 +53,9 @@ def summary_of(result: TrainResult, cfg: ExperimentConfig) -> dict[str, Any]:
         "n_agents": cfg.n_agents,
         "runs": cfg.train.runs,
         "episodes_per_run": cfg.train.episodes,
+        "env_steps_per_run": cfg.train.env_steps,
         "env_steps": result.env_steps,
+        "episodes_done": result.episodes.count.clamp(max=cfg.train.episodes).tolist(),
         "greedy": {
             "score": float(per_run.float().mean()),
             "score_per_run": [round(float(x), 4) for x in per_run],

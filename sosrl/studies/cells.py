@@ -24,9 +24,10 @@ class CellData:
     """The cell's grid values, e.g. ``{"n_agents": 3, "env.w_f": 10}``."""
     n_agents: int
     returns: np.ndarray
-    """``[runs, episodes]``."""
+    """``[runs, episodes]``; NaN past a run's last episode (a run stopped by
+    ``train.env_steps``)."""
     components: dict[str, np.ndarray]
-    """Each reward term's per-episode sum, ``[runs, episodes]``."""
+    """Each reward term's per-episode sum, ``[runs, episodes]`` (NaN likewise)."""
     greedy_score: np.ndarray
     """``[runs]`` each run's greedy-test score, 0–100 (box-pushing: 100 on success; self-assembly:
     R_goal)."""
@@ -57,18 +58,27 @@ def read_cell(run_dir: Path) -> CellData:
     summary = read_summary(run_dir / SUMMARY, cfg)
     rows = read_eval_table(run_dir)
     episodes = load_episodes(run_dir / EPISODES, cfg.train.runs)
+    count = episodes["count"]
     return CellData(
         id=run_dir.name,
         values=cell_values(run_dir),
         n_agents=cfg.n_agents,
-        returns=episodes["returns"],
+        returns=_played(episodes["returns"], count),
         components={
-            k.removeprefix("reward_"): episodes[k] for k in episodes if k.startswith("reward_")
+            k.removeprefix("reward_"): _played(episodes[k], count)
+            for k in episodes
+            if k.startswith("reward_")
         },
         greedy_score=greedy_scores(summary),
         rows=rows,
         run_dir=run_dir,
     )
+
+
+def _played(series: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """``series`` ``[runs, episodes]`` as floats, NaN past each run's ``count`` ``[runs]``."""
+    unplayed = np.arange(series.shape[1]) >= count[:, None]
+    return np.where(unplayed, np.nan, series.astype(np.float64))
 
 
 def cell_values(run_dir: Path) -> dict[str, Any]:

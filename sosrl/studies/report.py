@@ -25,7 +25,7 @@ from typing import Any
 
 from sosrl.files import atomic_write, make_folder, write_json, write_table, write_text
 from sosrl.rundir.layout import TRAJECTORY
-from sosrl.statistics import best_sizes, magic_team_size, standard_error
+from sosrl.statistics import best_sizes, final_mean, magic_team_size, standard_error
 from sosrl.studies import figures
 from sosrl.studies.cells import CellData, read_study
 
@@ -56,11 +56,10 @@ def make_report(study_dir: Path) -> Path:
 
 def cell_rows(cells: Sequence[CellData]) -> list[dict[str, Any]]:
     """``cells.csv``: each cell's grid values, greedy score ± SEM over runs, final return (the
-    mean over the last tenth of the episodes)."""
+    mean over the last tenth of each run's episodes)."""
     rows = []
     for c in cells:
         x = c.greedy_score
-        last = max(1, c.returns.shape[1] // 10)
         rows.append(
             {
                 "cell": c.id,
@@ -68,7 +67,7 @@ def cell_rows(cells: Sequence[CellData]) -> list[dict[str, Any]]:
                 "runs": len(x),
                 "greedy_score": float(x.mean()),
                 "greedy_sem": standard_error(x),
-                "final_return": float(c.returns[:, -last:].mean()),
+                "final_return": final_mean(c.returns),
             }
         )
     return rows

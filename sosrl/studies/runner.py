@@ -202,7 +202,10 @@ def run_study(
             resume = (unit_dir(study_dir, task.cells) / CHECKPOINT).is_file()
             state = "resumable" if resume else cell_state(study_dir / "cells" / task.cells[0].id)
             runs = sum(c.config.train.runs for c in task.cells)
-            note(bar, f"{at} {task.name}: {state} ({runs} runs, {tc.episodes} episodes)")
+            budget = f"{tc.episodes} episodes"
+            if tc.env_steps:
+                budget += f" or {tc.env_steps:,} env steps"
+            note(bar, f"{at} {task.name}: {state} ({runs} runs, {budget})")
 
     failures: list[tuple[str, Failure]] = []
     with bar:

@@ -45,13 +45,16 @@ def cell_state(run_dir: Path) -> str:
 
 
 def cell_cost(cell: Cell) -> int:
-    """A cell's work, in proportion to its training time: runs × episodes × steps an episode
-    × agents × the weights of a network's hidden layers."""
+    """A cell's work, in proportion to its training time: runs × env steps a run (episodes ×
+    steps an episode, at most ``train.env_steps``) × agents × the weights of a network's
+    hidden layers."""
     cfg = cell.config
     hidden = cfg.train.hidden
     weights = sum(hidden) + sum(a * b for a, b in itertools.pairwise(hidden))
-    steps = episode_env(cfg).max_steps
-    return cfg.train.runs * cfg.train.episodes * steps * cfg.n_agents * weights
+    steps = cfg.train.episodes * episode_env(cfg).max_steps
+    if cfg.train.env_steps:
+        steps = min(steps, cfg.train.env_steps)
+    return cfg.train.runs * steps * cfg.n_agents * weights
 
 
 def unit_cost(unit: Sequence[Cell]) -> int:

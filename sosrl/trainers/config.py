@@ -27,6 +27,12 @@ class TrainConfig:
     """R, independent runs (seeds) trained together, one world each."""
     episodes: int = 16_000
     """Training episodes per run; a run's final networks are those at the end of its last one."""
+    env_steps: int = 0
+    """An env-step budget per run as well (0: none): training ends at ``env_steps`` env steps
+    or at ``episodes`` episodes, whichever comes first, and a run stopped by the step budget
+    keeps its networks as of that step (its open episode is not recorded). Counted in env
+    steps whatever ``step_unit`` is — each env step is one gradient step of every network —
+    so that teams whose episodes differ in length get the same updates."""
     hidden: tuple[int, ...] = (16,)
     """Hidden layer widths of each agent's dueling Q-network."""
     buffer_size: int = 1_000
@@ -116,7 +122,7 @@ class TrainConfig:
             f"must not exceed eps_init ({self.eps_init}): ε anneals downwards",
         )
         check_device(self.device, f"{p}device")
-        for field in ("checkpoint_every", "eval_every"):
+        for field in ("env_steps", "checkpoint_every", "eval_every"):
             value = getattr(self, field)
             check(value >= 0, f"{p}{field}", value, "must be an integer >= 0")
         # The evaluation hooks' settings fail here, not at their first call hours into training.

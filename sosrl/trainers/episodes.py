@@ -2,8 +2,10 @@
 
 :class:`EpisodeLog` watches every collector step of the ``R`` worlds (one per run) and, when a
 world's episode ends, writes that episode's return, reward terms, length and outcome into arrays
-``[R, episodes]``. Episodes past a run's budget are not recorded. The arrays are saved as one
-compressed ``.npz`` file.
+``[R, episodes]``. Episodes past a run's budget are not recorded. A training with an env-step
+budget too (``train.env_steps``) stops every run that has not completed its episodes at that
+step (:meth:`EpisodeLog.stop`): its open episode is not recorded, and ``count`` says how many
+were. The arrays are saved as one compressed ``.npz`` file.
 """
 
 from __future__ import annotations
@@ -34,10 +36,13 @@ class EpisodeLog:
         runs: R.
         budget: episodes per run.
         components: names of the reward terms found as ``("info", "reward_<name>")``.
+        step_budget: env steps per run (``train.env_steps``; 0: none): a run that has not
+            completed ``budget`` episodes by then stops there.
     """
 
-    def __init__(self, runs: int, budget: int, components: tuple[str, ...]):
+    def __init__(self, runs: int, budget: int, components: tuple[str, ...], step_budget: int = 0):
         self.runs, self.budget, self.components = runs, budget, components
+        self.step_budget = step_budget
         # Return and reward terms side by side, so that one write records them all: `returns`
         # and `terms[name]` are views of it.
         self._values = torch.zeros(runs, budget, 1 + len(components))
@@ -46,12 +51,15 @@ class EpisodeLog:
         self.lengths = torch.zeros(runs, budget, dtype=torch.int32)
         self.outcomes = torch.zeros(runs, budget, dtype=torch.int8)
         self.count = torch.zeros(runs, dtype=torch.long)
+        self.stopped = torch.zeros(runs, dtype=torch.bool)
+        """``[R]``: runs stopped by the env-step budget before their last episode."""
         self._running = torch.zeros(runs, 1 + len(components))  # the open episodes' sums
         self._ret, self._terms = self._running[:, 0], self._running[:, 1:]
 
     def of_runs(self, runs: slice) -> EpisodeLog:
         """A log of the runs ``runs`` alone (a copy): a cell's share of a packed training."""
-        part = EpisodeLog(len(range(*runs.indices(self.runs))), self.budget, self.components)
+        n = len(range(*runs.indices(self.runs)))
+        part = EpisodeLog(n, self.budget, self.components, self.step_budget)
         part.load_state_dict({k: _rows(v, runs) for k, v in self.state_dict().items()})
         return part
 
@@ -60,10 +68,30 @@ class EpisodeLog:
         """Budgeted episodes completed, summed over runs."""
         return int(self.count.clamp(max=self.budget).sum())
 
+    def progress(self, env_steps: int) -> int:
+        """How far the runs have come after ``env_steps``, in episodes summed over runs: each
+        run's share of its budget done — its episodes, or with an env-step budget its steps,
+        whichever is further on — times ``budget``; ``runs × budget`` when all are finished."""
+        share = self.count.clamp(max=self.budget) / self.budget
+        if self.step_budget:
+            share = share.clamp(min=min(1.0, env_steps / self.step_budget))
+        share = share.masked_fill(self.finished, 1.0)
+        return int((share * self.budget).sum().round())
+
     @property
     def finished(self) -> torch.Tensor:
-        """``[R]`` bool: runs that have completed their budget."""
-        return self.count >= self.budget
+        """``[R]`` bool: runs that have completed their episode budget or were stopped by the
+        env-step budget."""
+        return (self.count >= self.budget) | self.stopped
+
+    def stop(self, env_steps: int) -> torch.Tensor:
+        """Stop, at ``env_steps``, the unfinished runs when that is the env-step budget; return
+        ``[R]`` bool, True for the runs stopped now (none before the budget or without one)."""
+        if not self.step_budget or env_steps < self.step_budget:
+            return torch.zeros(self.runs, dtype=torch.bool)
+        just = ~self.finished
+        self.stopped |= just
+        return just
 
     def record(self, batch: TensorDictBase) -> torch.Tensor:
         """Account for one collector step ``[R, 1]``; return the runs that just completed.
@@ -81,7 +109,7 @@ class EpisodeLog:
         )
         self._running += step.to(self._running)
         done = nxt.get("done")[:, 0, 0].cpu()
-        open_ = done & (self.count < self.budget)
+        open_ = done & ~self.finished
         just = torch.zeros(self.runs, dtype=torch.bool)
         if open_.any():
             runs = open_.nonzero().squeeze(-1)
@@ -140,6 +168,7 @@ class EpisodeLog:
             "lengths": self.lengths,
             "outcomes": self.outcomes,
             "count": self.count,
+            "stopped": self.stopped,
             "ret": self._ret,
             "running_terms": self._terms,
         }
@@ -147,6 +176,8 @@ class EpisodeLog:
     def load_state_dict(self, state: dict) -> None:
         for name in ("returns", "lengths", "outcomes", "count"):
             getattr(self, name).copy_(state[name])
+        # A checkpoint of a training without an env-step budget may predate the flag.
+        self.stopped.copy_(state.get("stopped", torch.zeros_like(self.stopped)))
         for name, values in state["terms"].items():
             self.terms[name].copy_(values)
         self._ret.copy_(state["ret"])

@@ -40,7 +40,7 @@ class TrainResult:
     """What a training produced (for a pack: each cell's share)."""
 
     networks: BatchedDuelingQNet
-    """Each run's networks at the end of its last budgeted episode."""
+    """Each run's networks at the end of its last budgeted episode (or of ``train.env_steps``)."""
     episodes: EpisodeLog
     greedy: EpisodeResult
     """The greedy test of every run's final networks (SPEC §4), one world per run."""
@@ -120,7 +120,8 @@ def train_pack(
     # Each cell's evaluations come when its own slowest run has done the next multiple of
     # train.eval_every episodes, as when it trains alone.
     next_eval = [(int(log.count[sl].min()) // every + 1) * every for sl in slices]
-    bar = progress_bar(runs * log.budget, "episodes", "ep", enabled=progress, initial=log.done)
+    initial = log.progress(learner.env_steps)
+    bar = progress_bar(runs * log.budget, "episodes", "ep", enabled=progress, initial=initial)
     writers = {*loggers, perf_logger} - {None}
 
     with bar:
@@ -152,8 +153,8 @@ def train_pack(
                 last_shown = time.perf_counter()
                 rate = (step - start_step) * runs / (last_shown - start)
                 bar.set_postfix_str(f"{rate:,.0f} run-steps/s", refresh=False)
-                bar.update(log.done - bar.n)
-        bar.update(log.done - bar.n)
+                bar.update(log.progress(step) - bar.n)
+        bar.update(log.progress(learner.env_steps) - bar.n)
     if checkpoint is not None:
         save_checkpoint(learner, checkpoint)
     learner.collector.shutdown()
@@ -162,7 +163,8 @@ def train_pack(
         final = _cell_nets(learner.final, pack, c)
         history, steps = learner.evaluations[c], learner.finished_at[c]
         if hooks_of[c]:
-            ctx = HookContext(cell, final, steps, log.budget, True, loggers[c])
+            reached = int(log.count[sl].clamp(max=log.budget).min())
+            ctx = HookContext(cell, final, steps, reached, True, loggers[c])
             values = run_hooks(hooks_of[c], ctx)
             history.append({"env_steps": steps, **values})
         greedy = greedy_test_of(cell, final, cell.seed, cell.train.device)
@@ -183,7 +185,8 @@ def _cell_nets(net: BatchedDuelingQNet, pack: Pack, cell: int) -> BatchedDueling
 
 
 def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], None] | None = None):
-    """One env step of every run: store it, anneal ε, record episodes, update, copy targets.
+    """One env step of every run: store it, anneal ε, record episodes (the final networks of
+    the runs that end their training here kept), update, copy targets.
 
     Returns ``(env steps so far, the mini-batch's storage indices ``(rows, cols)`` (see
     :meth:`~sosrl.trainers.replay.PerNetworkReplayBuffer.draw`) or None, per-network losses or
@@ -197,7 +200,7 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     learner.buffer.add_step(batch)
     mark("store")
     learner.explore.step(1)
-    just_done = learner.log.record(batch)
+    just_done = learner.log.record(batch) | learner.log.stop(learner.env_steps)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done)
     mark("bookkeeping")

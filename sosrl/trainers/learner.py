@@ -41,7 +41,8 @@ class Learner:
     net: BatchedDuelingQNet
     """The online networks, ``R × N``."""
     final: BatchedDuelingQNet
-    """Each run's networks as of the end of its last budgeted episode (filled as runs finish)."""
+    """Each run's networks as of the end of its last budgeted episode, or of the env-step
+    budget's last step (filled as runs finish)."""
     explore: PerRunEGreedyModule
     policy: TensorDictSequential
     loss: DQNLoss
@@ -124,7 +125,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         for k in env.observation_spec["info"].keys()
         if k.startswith("reward_")
     )
-    log = EpisodeLog(runs, tc.episodes, components)
+    log = EpisodeLog(runs, tc.episodes, components, tc.env_steps)
     target = make_target_updater(loss, in_env_steps(tc.target_update, cfg))
     optim = make_optimizer(net, tc.lr)
     return Learner(
