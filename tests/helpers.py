@@ -7,6 +7,7 @@ import shutil
 import pytest
 import torch
 
+from sosrl.cli import main
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams
 
@@ -52,3 +53,20 @@ def make_env(num_envs=1, n_agents=1, **cfg) -> BoxPushingEnv:
 def pose(x, y, deg):
     """One pose ``[1, 3]`` (float64) from degrees."""
     return torch.tensor([[x, y, math.radians(deg)]], dtype=torch.float64)
+
+
+def assert_packed_as_alone(argv: list[str], key: str, values: tuple, folder) -> list:
+    """Train ``argv`` (a ``sosrl train`` command line writing into ``folder``) with ``key`` set
+    to the list ``values`` (one packed training) and with each value alone; assert that every
+    cell's networks, episodes and summary are byte-identical both ways. Returns the run
+    directories of the trainings alone."""
+    listed = ",".join(str(v) for v in values)
+    assert main([*argv, f"{key}=[{listed}]", "train.name=packed"]) == 0
+    alone = []
+    for i, value in enumerate(values):
+        assert main([*argv, f"{key}={value}", f"train.name=alone{i}"]) == 0
+        packed, single = folder / "packed" / f"{key}={value}", folder / f"alone{i}"
+        for name in ("episodes.npz", "networks.pt", "summary.json"):
+            assert (packed / name).read_bytes() == (single / name).read_bytes(), (value, name)
+        alone.append(single)
+    return alone

@@ -91,6 +91,20 @@ def run_cli(*args: str, **kwargs) -> subprocess.Popen:
     )
 
 
+def test_local_clusters_without_a_dashboard_serve_http_on_loopback_at_free_ports():
+    from sosrl.studies.cluster import connect
+
+    def http_addresses(client):
+        server = client.cluster.scheduler.http_server
+        return [sock.getsockname() for sock in server._sockets.values()]
+
+    # Two at once (a study beside a test's cluster): neither takes Dask's default port 8787.
+    with connect("local:1") as first, connect("local:1") as second:
+        a, b = http_addresses(first), http_addresses(second)
+    assert a and b and {host for host, _ in a + b} == {"127.0.0.1"}
+    assert 8787 not in {port for _, port in a + b} and set(a) != set(b)
+
+
 # -- leases ---------------------------------------------------------------------------------
 def plant(folder: Path, **fields) -> Holder:
     """A lease file of someone else's in ``folder`` (another host unless told)."""

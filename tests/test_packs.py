@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from helpers import EASY_LAYOUT
+from helpers import EASY_LAYOUT, assert_packed_as_alone
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
@@ -129,12 +129,7 @@ def test_sosrl_train_with_a_list_trains_every_value_as_if_alone(tmp_path, capsys
 
 def test_heavy_boxes_of_several_thresholds_train_as_one_each_as_if_alone(tmp_path):
     argv = ["train", *SMALL, "train.episodes=3", f"train.out_dir={tmp_path}", "--no-progress"]
-    assert main([*argv, "env.push_threshold=[0,2]", "train.name=both"]) == 0
-    for k in (0, 2):
-        assert main([*argv, f"env.push_threshold={k}", f"train.name=alone{k}"]) == 0
-        packed, alone = tmp_path / "both" / f"env.push_threshold={k}", tmp_path / f"alone{k}"
-        for name in ("episodes.npz", "networks.pt", "summary.json"):
-            assert (packed / name).read_bytes() == (alone / name).read_bytes(), (k, name)
+    assert_packed_as_alone(argv, "env.push_threshold", (0, 2), tmp_path)
     # The worlds of one env take their own threshold: two same pushes move only the light box.
     light, heavy = BoxPushingConfig(), BoxPushingConfig(push_threshold=2.0)
     env = BoxPushingEnv(2, 2, light, per_world=[light, heavy], seed=0)

@@ -6,10 +6,9 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import EASY_LAYOUT
+from helpers import EASY_LAYOUT, assert_packed_as_alone
 from tensordict import TensorDict
 
-from sosrl.cli import main
 from sosrl.config import ConfigError
 from sosrl.experiment import load_config
 from sosrl.statistics import curve_with_sem, final_mean
@@ -112,12 +111,7 @@ def test_cells_packed_under_a_step_budget_each_give_what_they_give_alone(tmp_pat
         f"train.out_dir={tmp_path}",
         "--no-progress",
     ]
-    assert main([*argv, "env.push_threshold=[0,2]", "train.name=both"]) == 0
-    for k in (0, 2):
-        assert main([*argv, f"env.push_threshold={k}", f"train.name=alone{k}"]) == 0
-        packed, alone = tmp_path / "both" / f"env.push_threshold={k}", tmp_path / f"alone{k}"
-        for name in ("episodes.npz", "networks.pt", "summary.json"):
-            assert (packed / name).read_bytes() == (alone / name).read_bytes(), (k, name)
+    for alone in assert_packed_as_alone(argv, "env.push_threshold", (0, 2), tmp_path):
         summary = json.loads((alone / "summary.json").read_text())
         assert summary["env_steps"] == 120 and summary["env_steps_per_run"] == 120
         counts = np.load(alone / "episodes.npz")["count"]

@@ -231,6 +231,12 @@ def test_study_presets_plan():
         assert all(8 <= c.config.train.runs <= 16 for c in medium), name
         assert all(c.config.train.episodes < 16000 and c.config.train.compile for c in medium)
         assert all(c.config.env.max_steps <= 500 for c in medium)
+        if name.startswith("box_pushing"):
+            # every box-pushing cell gets the same updates: a step budget that binds first
+            for c in medium:
+                tc = c.config.train
+                assert 0 < tc.env_steps < tc.episodes * c.config.env.max_steps, name
+                assert tc.eps_steps < tc.env_steps, name
     assert len(plan(load_study("box_pushing_w_f"), "paper", [])) == 50
     sa = plan(load_study("self_assembly_team_sizes"), "paper", [])
     assert [c.config.n_agents for c in sa] == list(range(4, 41, 4))
@@ -375,3 +381,36 @@ def test_the_complexity_figure_draws_intervals_that_miss_their_point():
            "score_interval_95": [62.5, 100.0], "bootstrap_share": {2: 1.0}}  # fmt: skip
     magic = {"push_threshold = 0": tie, "push_threshold = 2": {**tie, "team_size": 2}}
     assert magic_against(cells, magic, "env.push_threshold", "k") is not None
+
+
+def test_the_learning_curves_of_forty_cells_fit_their_figure_with_the_legend_beside_them():
+    import warnings
+
+    from sosrl.studies.cells import CellData
+    from sosrl.studies.figures import learning_curves, reward_terms
+
+    rng = np.random.default_rng(0)
+    cells = [
+        CellData(
+            f"c{i}",
+            {"env.push_threshold": i // 10, "n_agents": i % 10 + 1},
+            i % 10 + 1,
+            rng.random((2, 50)),
+            {"goal": rng.random((2, 50)), "collision": rng.random((2, 50))},
+            np.zeros(2),
+            [],
+            Path("."),
+        )
+        for i in range(40)
+    ]
+    for draw in (learning_curves, reward_terms):
+        fig = draw(cells)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # matplotlib's "Tight layout not applied"
+            fig.tight_layout()
+        axes = fig.axes[-1]
+        legend = axes.get_legend()
+        assert legend is not None and len(legend.get_texts()) == 40
+        fig.canvas.draw()
+        beside = legend.get_window_extent().x0 >= axes.get_window_extent().x1
+        assert beside, draw.__name__

@@ -23,10 +23,11 @@ scales:
       team_sizes: [1, 3, 6, 9]
       sets: 6
       episodes: 20
-  medium:           # every cell: 16 runs x 3,000 episodes with the paper's 500-step limit and
-    overrides:      # ε annealed over 15,000 steps (a team of 10 plays 3,000 episodes in about
-      train.runs: 16          # 30,000 steps); about two hours on 2 cores with --cluster local
-      train.episodes: 3000    # (estimated, not timed: docs/studies.md#the-medium-scale)
+  medium:           # every cell: 16 runs x 40,000 env steps each, the paper's 500-step limit,
+    overrides:      # ε annealed over 15,000 steps. Teams of 7-10 trained so reached 70-82 %
+      train.runs: 16          # success by 30,000 steps and then stayed (measured); the study's
+      train.episodes: 10000   # wall time is estimated, not timed (docs/studies.md#the-medium-scale)
+      train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000
       train.compile: true

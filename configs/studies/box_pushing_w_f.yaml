@@ -22,10 +22,11 @@ scales:
     eval:
       sets: 6
       episodes: 20
-  medium:           # the team-size study's medium budget (3,000 episodes, ε annealed over
-    overrides:      # 15,000 steps) with 8 runs a cell: the five W_f cells of a team size train
-      train.runs: 8           # as one (packed); about two hours on 2 cores with --cluster local
-      train.episodes: 3000    # (estimated, not timed: docs/studies.md#the-medium-scale)
+  medium:           # the team-size study's medium budget (40,000 env steps a run, ε annealed
+    overrides:      # over 15,000 steps) with 8 runs a cell: the five W_f cells of a team size
+      train.runs: 8           # train as one (packed); wall time estimated, not timed
+      train.episodes: 10000   # (docs/studies.md#the-medium-scale)
+      train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000
       train.compile: true

@@ -97,7 +97,11 @@ def connect(value: str, *, threads: int = 1, dashboard: bool = False) -> Iterato
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address="127.0.0.1:8787" if dashboard else None,
+            # The scheduler serves HTTP (its health routes) even without a dashboard, on
+            # every interface at port 8787 unless told otherwise: keep it on loopback, on a
+            # free port, so that a second study (or a test) never collides with the first.
+            dashboard_address="127.0.0.1:8787" if dashboard else "127.0.0.1:0",
+            scheduler_kwargs={"dashboard": dashboard},
         ) as cluster,
         distributed.Client(cluster) as client,
     ):

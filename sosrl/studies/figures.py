@@ -42,6 +42,29 @@ def groups(cells: Sequence[CellData], key: str) -> dict[str, list[CellData]]:
     return out
 
 
+def _legend(axes: Sequence, fontsize: int = 8) -> None:
+    """The legend of a figure's lines: inside the first axes for a few, beside the last in
+    columns of 20 for many (a 40-cell study's legend does not fit inside any axes)."""
+    labels = axes[0].get_legend_handles_labels()[1]
+    if len(labels) <= 12:
+        axes[0].legend(fontsize=fontsize)
+        return
+    handles, labels = axes[0].get_legend_handles_labels()
+    columns = -(-len(labels) // 20)
+    fig = axes[-1].figure
+    width, height = fig.get_size_inches()
+    fig.set_size_inches(width + 2.2 * columns, height)  # the axes keep their width
+    axes[-1].legend(
+        handles,
+        labels,
+        fontsize=6,
+        ncols=columns,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        frameon=False,
+    )
+
+
 def _plot_curve(ax, series: np.ndarray, text: str) -> None:
     x, mean, sem = curve_with_sem(series)
     ax.plot(x, mean, label=text)
@@ -54,7 +77,7 @@ def learning_curves(cells: Sequence[CellData]):
     for c in cells:
         _plot_curve(ax, c.returns, label(c.values))
     ax.set(xlabel="episode", ylabel="return (mean ± SEM over runs)", title="Learning curves")
-    ax.legend(fontsize=8)
+    _legend([ax])
     return fig
 
 
@@ -68,7 +91,7 @@ def reward_terms(cells: Sequence[CellData]):
         for c in cells:
             _plot_curve(ax, c.components[name], label(c.values))
         ax.set(xlabel="episode", title=f"{name} term (mean ± SEM over runs)")
-    axes[0][0].legend(fontsize=7)
+    _legend(axes[0], fontsize=7)
     return fig
 
 
@@ -84,7 +107,7 @@ def reward_split(cells: Sequence[CellData]):
     titles = ("total reward", "rotation reward", "total without rotation reward")
     for ax, title in zip(axes, titles, strict=True):
         ax.set(xlabel="episode", title=title)
-    axes[0].legend(fontsize=7)
+    _legend(axes, fontsize=7)
     return fig
 
 
