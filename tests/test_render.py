@@ -52,3 +52,25 @@ def test_trace_rejects_bad_input():
         render_trace(BoxPushingConfig(), torch.zeros(1, 3), every=0)
     with pytest.raises(ValueError, match="uint8"):
         save_png(np.zeros((4, 4), dtype=np.uint8), "x.png")
+
+
+def test_drawing_and_then_writing_a_tensorboard_video_brings_up_no_sound_device():
+    # TensorBoard's add_video imports moviepy, which initialises all of pygame: its audio
+    # must not probe the machine's sound card (a screen of ALSA errors where there is none).
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("moviepy")
+    script = (
+        "from sosrl.envs.drawing import pygame_module; pygame_module();"
+        "import numpy as np; from torch.utils.tensorboard import summary;"
+        "summary.make_video(np.zeros((2, 8, 8, 3), dtype=np.uint8), 10);"
+        "import pygame; print(pygame.mixer.get_init() is not None)"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "SDL_AUDIODRIVER"}
+    env["PYTHONPATH"] = os.pathsep.join(sys.path)
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "ALSA" not in done.stderr and "audio" not in done.stderr.lower(), done.stderr
+    assert done.stdout.strip() == "True"  # pygame's mixer came up, on the silent driver

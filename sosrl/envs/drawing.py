@@ -40,6 +40,9 @@ def pygame_module(display: bool = False) -> Any:
     if not display and "pygame" not in sys.modules:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    # sosrl plays no sound, but moviepy's import (TensorBoard's add_video) initialises all of
+    # pygame, whose audio probes the sound card and prints a screen of ALSA errors without one.
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import pygame
 
     if not pygame.font.get_init():
