@@ -67,6 +67,38 @@ def curve_with_sem(series: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return np.arange(len(mean)) + w // 2, mean, sem
 
 
+def curve_over_steps(
+    series: np.ndarray, lengths: np.ndarray, budget: int, bins: int = 50
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A learning curve of ``series`` ``[runs, episodes]`` against env steps, for runs that train
+    ``budget`` env steps each (``train.env_steps``).
+
+    Each episode counts at the env step where it ended (its run's running sum of ``lengths``
+    ``[runs, episodes]``). Each run's mean over every one of ``bins`` equal spans of the budget
+    comes first, then the mean and SEM over the runs with an episode ending in that span (NaN
+    where none has). NaN in ``series`` marks episodes a run did not play. Returns
+    ``(env step at the span's middle, mean, sem)``.
+    """
+    played = ~np.isnan(series)
+    ends = np.cumsum(np.where(played, lengths, 0), axis=1)
+    edges = np.linspace(0, budget, bins + 1)
+    span = np.clip(np.searchsorted(edges, ends, side="left") - 1, 0, bins - 1)  # [runs, E]
+    values = np.where(played, series, 0.0)
+    per_run = np.full((series.shape[0], bins), np.nan)
+    for b in range(bins):
+        inside = played & (span == b)
+        n = inside.sum(1)
+        per_run[:, b] = np.where(n > 0, (values * inside).sum(1) / np.maximum(n, 1), np.nan)
+    counted = (~np.isnan(per_run)).sum(0)  # [bins]
+    total = np.nansum(per_run, 0)
+    mean = np.where(counted > 0, total / np.maximum(counted, 1), np.nan)
+    squares = np.nansum((per_run - mean) ** 2, 0)
+    sem = np.where(
+        counted > 1, np.sqrt(squares / np.maximum(counted - 1, 1) / np.maximum(counted, 1)), np.nan
+    )
+    return (edges[:-1] + edges[1:]) / 2, mean, sem
+
+
 def final_mean(series: np.ndarray) -> float:
     """The mean over runs of each run's mean over the last tenth of its own episodes (at least
     one) of ``series`` ``[runs, episodes]``, NaN past a run's last episode; NaN when no run

@@ -6,12 +6,14 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import EASY_LAYOUT, assert_packed_as_alone
+import yaml
+from helpers import EASY_LAYOUT, EASY_STUDY_LAYOUT, assert_packed_as_alone
 from tensordict import TensorDict
 
+from sosrl.cli import main
 from sosrl.config import ConfigError
 from sosrl.experiment import load_config
-from sosrl.statistics import curve_with_sem, final_mean
+from sosrl.statistics import curve_over_steps, curve_with_sem, final_mean
 from sosrl.studies.status import done_share, format_status
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.iql import train
@@ -171,6 +173,19 @@ def test_learning_curves_of_ragged_runs_end_where_the_shortest_run_ends():
     assert final_mean(series) == pytest.approx((9.0 + 23.0) / 2)
 
 
+def test_a_curve_over_env_steps_counts_each_episode_where_it_ended():
+    # Run 0 plays four 5-step episodes; run 1 two 10-step ones and one it did not play.
+    series = np.array([[1.0, 2.0, 3.0, 4.0], [10.0, 20.0, np.nan, np.nan]])
+    lengths = np.array([[5, 5, 5, 5], [10, 10, 0, 0]])
+    x, mean, sem = curve_over_steps(series, lengths, budget=20, bins=2)
+    assert x.tolist() == [5.0, 15.0]
+    assert mean.tolist() == [(1.5 + 10.0) / 2, (3.5 + 20.0) / 2]
+    assert sem[0] == pytest.approx(np.std([1.5, 10.0], ddof=1) / np.sqrt(2))
+    # A span where no run ended an episode has no point.
+    x, mean, sem = curve_over_steps(series, lengths, budget=40, bins=4)
+    assert np.isnan(mean[2:]).all() and not np.isnan(mean[:2]).any()
+
+
 def test_status_counts_a_step_budgeted_cell_by_its_steps_when_they_are_further_on():
     row = {"cell": "n_agents=2", "state": "resumable", "episodes": 10, "budget": 1000}
     row |= {"env_steps": 3000, "step_budget": 4000, "score": None, "seconds": 5.0, "cost": 8}
@@ -180,3 +195,43 @@ def test_status_counts_a_step_budgeted_cell_by_its_steps_when_they_are_further_o
     text = format_status([row, done], {"n_agents=2": "%", "n_agents=3": "%"})
     assert "env steps" in text and "3,000/4,000" in text and "4,000/4,000" in text
     assert "about 1 s of training left" in text  # 5 s for a cost of 8, a quarter of 8 left
+
+
+def test_a_step_budgeted_study_reports_its_ragged_runs_and_its_curves_over_env_steps(
+    tmp_path, capsys
+):
+    study = {
+        "name": "steps",
+        "base": "box_pushing",
+        "grid": {"n_agents": [1, 3]},
+        "overrides": {
+            **EASY_STUDY_LAYOUT,
+            "train.eps_steps": 100,
+            "train.runs": 2,
+            "train.episodes": 1000,
+            "train.env_steps": 200,
+        },
+        "eval": {"noise": [0.1], "team_sizes": [], "sets": 2, "episodes": 2},
+    }
+    path = tmp_path / "steps.yaml"
+    path.write_text(yaml.safe_dump(study))
+    assert main(["study", str(path), "--out", str(tmp_path), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["study", str(path), "--out", str(tmp_path), "--status"]) == 0
+    status = capsys.readouterr().out
+    assert "env steps" in status and status.count("200/200") == 2
+    assert "nothing left to train" in status
+    out = tmp_path / "steps-quick"
+    assert main(["report", str(out)]) == 0
+    report = (out / "report" / "report.md").read_text()
+    assert (
+        "learning_curves_steps.png" in report
+        and (out / "report" / "learning_curves_steps.png").is_file()
+    )
+    # Each cell's final return is the mean of its runs' own last episodes: a number.
+    cells = json.loads((out / "report" / "cells.json").read_text())
+    assert all(np.isfinite(c["final_return"]) for c in cells)
+    counts = [
+        np.load(out / "cells" / c / "episodes.npz")["count"] for c in ("n_agents=1", "n_agents=3")
+    ]
+    assert all((n < 1000).all() for n in counts)

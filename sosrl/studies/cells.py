@@ -34,6 +34,10 @@ class CellData:
     rows: list[dict]
     """The cell's evaluation table."""
     run_dir: Path
+    lengths: np.ndarray | None = None
+    """Each episode's env steps, ``[runs, episodes]``."""
+    step_budget: int = 0
+    """``train.env_steps`` (0: none)."""
 
 
 def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
@@ -72,6 +76,8 @@ def read_cell(run_dir: Path) -> CellData:
         greedy_score=greedy_scores(summary),
         rows=rows,
         run_dir=run_dir,
+        lengths=episodes["lengths"],
+        step_budget=cfg.train.env_steps,
     )
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sosrl.statistics import curve_with_sem
+from sosrl.statistics import curve_over_steps, curve_with_sem
 from sosrl.studies.cells import CellData
 
 
@@ -77,6 +77,26 @@ def learning_curves(cells: Sequence[CellData]):
     for c in cells:
         _plot_curve(ax, c.returns, label(c.values))
     ax.set(xlabel="episode", ylabel="return (mean ± SEM over runs)", title="Learning curves")
+    _legend([ax])
+    return fig
+
+
+def learning_curves_over_steps(cells: Sequence[CellData]):
+    """Return against env steps, mean ± SEM band over runs, one line per cell: where every
+    cell trains to an env-step budget (``train.env_steps``; None otherwise), the view in which
+    teams of different episode lengths compare at equal updates."""
+    if not all(c.step_budget and c.lengths is not None for c in cells):
+        return None
+    fig, ax = pyplot().subplots(figsize=(8, 5))
+    for c in cells:
+        x, mean, sem = curve_over_steps(c.returns, c.lengths, c.step_budget)
+        ax.plot(x, mean, label=label(c.values))
+        ax.fill_between(x, mean - sem, mean + sem, alpha=0.2)
+    ax.set(
+        xlabel="env step",
+        ylabel="return (mean ± SEM over runs)",
+        title="Learning curves over env steps",
+    )
     _legend([ax])
     return fig
 

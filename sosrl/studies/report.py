@@ -3,6 +3,8 @@
 Figures (SPEC §5, :mod:`sosrl.studies.figures`), each drawn when the study's grid allows it:
 
 * ``learning_curves.png`` — per-episode return, mean ± SEM band over runs, one line per cell;
+* ``learning_curves_steps.png`` — the same against env steps, where the cells train to an
+  env-step budget (``train.env_steps``);
 * ``reward_terms.png`` — each reward term's learning curve;
 * ``reward_split.png`` — total, rotation and total-without-rotation reward;
 * ``quality_vs_team_size.png`` — greedy score (quality of knowledge) against team size, one line
@@ -114,6 +116,11 @@ def draw(
     """Every figure the study allows, in the report's order: ``(file name, caption, Figure)``."""
     yield "learning_curves.png", "Learning curves", figures.learning_curves(cells)
     for name, caption, fig in (
+        (
+            "learning_curves_steps.png",
+            "Learning curves over env steps",
+            figures.learning_curves_over_steps(cells),
+        ),
         ("reward_terms.png", "Reward terms", figures.reward_terms(cells)),
         ("reward_split.png", "Total and rotation reward", figures.reward_split(cells)),
     ):

@@ -63,11 +63,6 @@ class EpisodeLog:
         part.load_state_dict({k: _rows(v, runs) for k, v in self.state_dict().items()})
         return part
 
-    @property
-    def done(self) -> int:
-        """Budgeted episodes completed, summed over runs."""
-        return int(self.count.clamp(max=self.budget).sum())
-
     def progress(self, env_steps: int) -> int:
         """How far the runs have come after ``env_steps``, in episodes summed over runs: each
         run's share of its budget done — its episodes, or with an env-step budget its steps,
