@@ -25,9 +25,9 @@ scales:
       sets: 8
       episodes: 30
   medium:           # every cell: 16 runs x 40,000 env steps each, the paper's 500-step limit,
-    overrides:      # ε annealed over 15,000 steps. Teams of 7-10 trained so reached 70-82 %
-      train.runs: 16          # success by 30,000 steps and then stayed (measured); the study's
-      train.episodes: 10000   # wall time is estimated, not timed (docs/studies.md#the-medium-scale)
+    overrides:      # ε annealed over 15,000 steps: 37 min on 2 cores with --cluster local
+      train.runs: 16          # (measured). Every team's success curve is flat from 20,000 steps
+      train.episodes: 10000   # (61-82 % per 5,000 steps; docs/studies.md#the-medium-scale)
       train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000
