@@ -23,11 +23,11 @@ scales:
     eval:
       sets: 4
       episodes: 10
-  medium:           # 8 runs x 200 episodes of at most 100 steps, ε annealed over 4,000 steps;
-    overrides:      # about two hours on 2 cores with --cluster local (estimated from the
-      env.max_steps: 100      # measured throughput; docs/studies.md#the-medium-scale)
+  medium:           # 8 runs x 300 episodes of at most 100 steps, ε annealed over 4,000 steps.
+    overrides:      # Returns of N = 4 and 12 flatten by 200-250 episodes (measured); wall time
+      env.max_steps: 100      # estimated, not timed (docs/studies.md#the-medium-scale)
       train.runs: 8
-      train.episodes: 200
+      train.episodes: 300
       train.eps_end: 0.05
       train.eps_steps: 4000
       train.compile: true
