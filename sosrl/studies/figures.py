@@ -45,11 +45,10 @@ def groups(cells: Sequence[CellData], key: str) -> dict[str, list[CellData]]:
 def _legend(axes: Sequence, fontsize: int = 8) -> None:
     """The legend of a figure's lines: inside the first axes for a few, beside the last in
     columns of 20 for many (a 40-cell study's legend does not fit inside any axes)."""
-    labels = axes[0].get_legend_handles_labels()[1]
+    handles, labels = axes[0].get_legend_handles_labels()
     if len(labels) <= 12:
         axes[0].legend(fontsize=fontsize)
         return
-    handles, labels = axes[0].get_legend_handles_labels()
     columns = -(-len(labels) // 20)
     fig = axes[-1].figure
     width, height = fig.get_size_inches()
@@ -65,10 +64,16 @@ def _legend(axes: Sequence, fontsize: int = 8) -> None:
     )
 
 
-def _plot_curve(ax, series: np.ndarray, text: str) -> None:
-    x, mean, sem = curve_with_sem(series)
+def _plot_band(ax, curve: tuple[np.ndarray, np.ndarray, np.ndarray], text: str) -> None:
+    """A curve ``(x, mean, sem)`` as a line in its ± SEM band."""
+    x, mean, sem = curve
     ax.plot(x, mean, label=text)
     ax.fill_between(x, mean - sem, mean + sem, alpha=0.2)
+
+
+def _plot_curve(ax, series: np.ndarray, text: str) -> None:
+    """The per-episode learning curve of ``series`` ``[runs, episodes]``."""
+    _plot_band(ax, curve_with_sem(series), text)
 
 
 def learning_curves(cells: Sequence[CellData]):
@@ -89,9 +94,8 @@ def learning_curves_over_steps(cells: Sequence[CellData]):
         return None
     fig, ax = pyplot().subplots(figsize=(8, 5))
     for c in cells:
-        x, mean, sem = curve_over_steps(c.returns, c.lengths, c.step_budget)
-        ax.plot(x, mean, label=label(c.values))
-        ax.fill_between(x, mean - sem, mean + sem, alpha=0.2)
+        curve = curve_over_steps(c.returns, c.lengths, c.step_budget)
+        _plot_band(ax, curve, label(c.values))
     ax.set(
         xlabel="env step",
         ylabel="return (mean ± SEM over runs)",
