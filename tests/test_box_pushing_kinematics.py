@@ -8,7 +8,8 @@ import torch
 from helpers import params64, pose
 
 from sosrl.envs.box_pushing import BoxPushingConfig
-from sosrl.envs.box_pushing.dynamics import contact_along, step_motion
+from sosrl.envs.box_pushing.contact import contact_along
+from sosrl.envs.box_pushing.dynamics import step_motion
 
 # Per action: expected (dx, dy) in the box frame for one push, and the turn in degrees.
 SINGLE = {

@@ -15,7 +15,8 @@ from dataclasses import asdict, dataclass
 import torch
 
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
-from sosrl.envs.box_pushing.dynamics import BoxPushingParams, contact_along, step_motion
+from sosrl.envs.box_pushing.contact import contact_along
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams, step_motion
 from sosrl.envs.box_pushing.observation import observe
 from sosrl.envs.box_pushing.reward import BoxPushingRewards, reward_and_end
 from sosrl.envs.self_assembly import SelfAssemblyEnv

@@ -239,6 +239,90 @@ def disc_targets(
     return vx, vy, tau
 
 
+def point_sectors(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    points: torch.Tensor,
+    n_sectors: int,
+    radius: float,
+) -> torch.Tensor:
+    """Which sectors see any of the single points ``[P, 2]``: ``[E, S]`` floats in {0, 1}.
+
+    A point strictly within ``R`` of the centre lies in the one sector ``floor(φ / (2π/S))`` of
+    its sensor-frame angle ``φ`` in ``[0, 2π)``: half-open sectors, as the authors bin their
+    points (a point straight ahead, ``φ = 0``, lights sector 0 alone). The range test compares
+    squares, exact for whole-pixel distances (a point at exactly ``R`` is out).
+    """
+    dx = points[:, 0, None] - x  # [P, E]
+    dy = points[:, 1, None] - y
+    vx = cos * dx + sin * dy
+    vy = cos * dy - sin * dx
+    angle = torch.remainder(atan2(vy, vx), TWO_PI)
+    index = (angle * (n_sectors / TWO_PI)).floor().clamp(0, n_sectors - 1).long()
+    seen = (dx * dx + dy * dy < radius**2).to(x.dtype)  # [P, E]
+    hits = x.new_zeros(x.shape[0], n_sectors)
+    return hits.scatter_reduce_(1, index.T, seen.T, reduce="amax")
+
+
+FAR = 1e9
+"""A coordinate no query point comes near: the padding of :func:`points_near_cells`' lists."""
+
+
+def points_near_cells(
+    points: torch.Tensor, tolerance: float, cell: float
+) -> tuple[torch.Tensor, tuple[float, float, float, int, int]]:
+    """A grid over fixed points ``[P, 2]`` for "is any point strictly within ``tolerance``?"
+    queries: per cell of side ``cell``, the points within ``tolerance`` of it, padded to the
+    longest list with points at :data:`FAR`.
+
+    Returns the lists ``[cells, K, 2]`` and the grid ``(x0, y0, cell, nx, ny)``; cell ``(i, j)``
+    covers ``[x0 + i·cell, x0 + (i+1)·cell] × [y0 + j·cell, ...]`` and is row ``i·ny + j``. The
+    grid reaches ``tolerance + cell`` beyond the points, so a query outside it, clamped into a
+    border cell, is farther than ``tolerance`` from every point: a query's own cell's list
+    holds every point within ``tolerance`` of it, and the test on that list alone is exact
+    (:func:`near_points`).
+    """
+    pts = points.double()
+    margin = tolerance + cell
+    x0, y0 = float(pts[:, 0].min()) - margin, float(pts[:, 1].min()) - margin
+    nx = math.ceil((float(pts[:, 0].max()) + margin - x0) / cell)
+    ny = math.ceil((float(pts[:, 1].max()) + margin - y0) / cell)
+    lo_x = x0 + cell * torch.arange(nx, dtype=torch.float64, device=pts.device)
+    lo_y = y0 + cell * torch.arange(ny, dtype=torch.float64, device=pts.device)
+    # Distance from each point to each cell's rectangle, [nx, ny, P]; a little slack keeps
+    # every point at exactly ``tolerance`` (rounding) in the list: the test itself is exact.
+    gx = (lo_x[:, None] - pts[:, 0]).clamp_min(0) + (pts[:, 0] - lo_x[:, None] - cell).clamp_min(0)
+    gy = (lo_y[:, None] - pts[:, 1]).clamp_min(0) + (pts[:, 1] - lo_y[:, None] - cell).clamp_min(0)
+    near = (gx[:, None, :] ** 2 + gy[None, :, :] ** 2) <= (tolerance + 1e-6) ** 2
+    near = near.reshape(nx * ny, -1)
+    longest = max(1, int(near.sum(-1).max()))
+    lists = torch.full((nx * ny, longest, 2), FAR, dtype=points.dtype, device=points.device)
+    for c in near.any(-1).nonzero().flatten().tolist():
+        found = points[near[c]]
+        lists[c, : len(found)] = found
+    return lists, (x0, y0, cell, nx, ny)
+
+
+def near_points(
+    px: torch.Tensor,
+    py: torch.Tensor,
+    lists: torch.Tensor,
+    grid: tuple[float, float, float, int, int],
+    tolerance: float,
+) -> torch.Tensor:
+    """Whether each query ``(px, py)`` (any shape ``Q``) lies strictly within ``tolerance`` of
+    one of the points gridded by :func:`points_near_cells` → ``Q`` bool; exactly the test
+    against every point, at the cost of the longest cell list."""
+    x0, y0, cell, nx, ny = grid
+    i = ((px - x0) / cell).floor().clamp(0, nx - 1).long()
+    j = ((py - y0) / cell).floor().clamp(0, ny - 1).long()
+    near = lists[i * ny + j]  # [*Q, K, 2]
+    dx, dy = px[..., None] - near[..., 0], py[..., None] - near[..., 1]
+    return (dx * dx + dy * dy).amin(dim=-1) < tolerance**2
+
+
 def box_targets(
     px: torch.Tensor, py: torch.Tensor, n_sectors: int, radius: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

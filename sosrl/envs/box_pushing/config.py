@@ -21,9 +21,10 @@ class BoxPushingConfig:
     Lengths are world pixels, angles degrees (converted to radians inside the env).
     """
 
-    layout: Literal["default", "two_obstacles", "gap", "rotated"] = "default"
+    layout: Literal["default", "two_obstacles", "gap", "rotated", "authors"] = "default"
     """A named layout (:mod:`sosrl.envs.box_pushing.layouts`): its values fill ``box_start``,
-    ``obstacles``, ``goal`` and ``goal_line_x`` where the config leaves them out."""
+    ``obstacles``, ``goal``, ``goal_line_x``, ``walls`` and ``wall_points`` where the config
+    leaves them out. ``authors``: the authors' implementation (SPEC §2, its column)."""
     world_size: tuple[float, float] = (600.0, 480.0)
     """World width and height; the four edges are walls."""
     box_size: tuple[float, float] = (225.0, 90.0)
@@ -35,7 +36,42 @@ class BoxPushingConfig:
     goal: tuple[float, float] = (520.0, 240.0)
     """Goal point: the distance reward measures the box centre's distance to it."""
     goal_line_x: float = 520.0
-    """Success when the box outline reaches x >= goal_line_x."""
+    """Success when the box outline reaches x >= goal_line_x (``goal_test: outline``), or when a
+    check point passes x > goal_line_x (``goal_test: check_points``)."""
+    walls: Literal["edges", "points"] = "edges"
+    """What the walls are (SPEC §2): the world's four ``edges`` (the paper's text), or the
+    sampled ``points`` of ``wall_points`` (the authors' implementation: no edge is a wall)."""
+    wall_points: tuple[tuple[float, float], ...] = ()
+    """The walls as (x, y) sample points, with ``walls: points`` (the ``authors`` layout gives
+    its 160)."""
+    wall_tolerance: float = 5.0
+    """With ``walls: points``: a wall point closer than this to the box is a collision, px."""
+    goal_test: Literal["outline", "check_points"] = "outline"
+    """How success is tested (SPEC §2, "Episode end"): the ``outline`` at every substep (max
+    corner x >= goal_line_x), or any of the check points at the step's end pose beyond the line
+    (x > goal_line_x, the authors')."""
+    collision_test: Literal["path", "check_points"] = "path"
+    """How collisions are tested (SPEC §2): the ``path`` — the outline at every substep touches
+    an obstacle disc, a wall edge, or comes within ``wall_tolerance`` of a wall point; or the
+    ``check_points`` at the step's end pose only (the authors'): one strictly inside an
+    obstacle's radius, at or past a wall edge, or strictly within ``wall_tolerance`` of a wall
+    point."""
+    check_points: tuple[int, int] = (9, 3)
+    """The box's perimeter check points (SPEC §2): points on each long side, corners included,
+    spaced evenly; points strictly between the corners of each short side. (9, 3): the
+    authors' 24. Box-frame offsets are truncated towards zero to whole pixels, as theirs."""
+    sensor_obstacles: Literal["extent", "centre"] = "extent"
+    """What of an obstacle the sensor sees (SPEC §2, "Observation"): any point of its disc
+    (``extent``), or only its centre (``centre``, the authors'). Wall points are always seen as
+    points, wall edges exactly."""
+    sensor_heading: float = 0.0
+    """The axis from which the sensor's sectors and the goal angle are measured, in degrees
+    counter-clockwise from the box x-axis (its length). The authors measure from the box's
+    width axis, -90 for their upright start (SPEC §2)."""
+    goal_bearing: Literal["box_to_goal", "goal_in_box"] = "box_to_goal"
+    """s9's angle (SPEC §2): the sensor axis relative to the centre-to-goal direction
+    (``box_to_goal``, the paper's text) or the goal's direction in the sensor's frame
+    (``goal_in_box``, the authors'): the same angle of opposite sign."""
     sensor_range: float = 150.0
     """Radius of the 8 sensor sectors around the box centre."""
     push_distance: float = 5.0
@@ -59,10 +95,16 @@ class BoxPushingConfig:
     """R_dis = (D_old - D_new) · distance_scale."""
     rotation_offset: float = 0.98
     """R_rot = cos(α2 - α1) - rotation_offset."""
+    rotation_reward: Literal["goal_angle", "heading"] = "goal_angle"
+    """α of R_rot (SPEC §2): the goal angle θ_g (the paper's text), or the box's heading, so
+    that R_rot = cos(Δθ) - rotation_offset for the step's own turn Δθ (the authors')."""
     collision_reward: float = -900.0
     """R_col on a collision."""
     goal_reward: float = 900.0
     """R_goal on success."""
+    goal_and_collision: Literal["collision", "success"] = "collision"
+    """A step that both reaches the goal and collides (SPEC §2 tie rule): a ``collision`` (no
+    goal reward), or a ``success`` paid both rewards (the authors')."""
     max_steps: int = 500
     """Episode length at which the episode is truncated (not terminated)."""
     distance_input: bool = False
@@ -106,6 +148,29 @@ class BoxPushingConfig:
             f"{p}goal_line_x",
             self.goal_line_x,
             f"must lie inside the world (0, {width})",
+        )
+        check(
+            self.walls == "edges" or len(self.wall_points) > 0,
+            f"{p}wall_points",
+            self.wall_points,
+            "needs at least one point with walls: points",
+        )
+        check(
+            self.wall_tolerance > 0, f"{p}wall_tolerance", self.wall_tolerance, "must be positive"
+        )
+        long_side, short_side = self.check_points
+        check(
+            long_side >= 2 and short_side >= 0,
+            f"{p}check_points",
+            self.check_points,
+            "needs >= 2 points on each long side (its corners) and >= 0 between the corners of "
+            "each short side",
+        )
+        check(
+            math.isfinite(self.sensor_heading),
+            f"{p}sensor_heading",
+            self.sensor_heading,
+            "must be a finite angle in degrees",
         )
         check(self.sensor_range > 0, f"{p}sensor_range", self.sensor_range, "must be positive")
         check(
@@ -164,15 +229,17 @@ class BoxPushingConfig:
         a, b = self.half_extents
         reach_x, reach_y = self._reach()
         width, height = self.world_size
-        gaps = [
-            ("the walls", min(x - reach_x, width - x - reach_x, y - reach_y, height - y - reach_y))
-        ]
         cos, sin = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        if self.walls == "edges":
+            walls = min(x - reach_x, width - x - reach_x, y - reach_y, height - y - reach_y)
+        else:  # the nearest wall point's distance from the outline, less the tolerance
+            walls = min(
+                _box_distance(px - x, py - y, cos, sin, a, b) for px, py in self.wall_points
+            )
+            walls -= self.wall_tolerance
+        gaps = [("the walls", walls)]
         for i, (ox, oy, r) in enumerate(self.obstacles):
-            lx = cos * (ox - x) + sin * (oy - y)
-            ly = -sin * (ox - x) + cos * (oy - y)
-            dist = math.hypot(max(abs(lx) - a, 0.0), max(abs(ly) - b, 0.0))
-            gaps.append((f"obstacles[{i}]", dist - r))
+            gaps.append((f"obstacles[{i}]", _box_distance(ox - x, oy - y, cos, sin, a, b) - r))
         return gaps
 
     def largest_team(self) -> int | None:
@@ -185,3 +252,10 @@ class BoxPushingConfig:
             return None  # a team moves the box one push's worth a step at most
         gap = min(g for _, g in self._start_gaps())
         return max(1, math.ceil((gap / self.push_distance) ** 2) - 1)
+
+
+def _box_distance(dx: float, dy: float, cos: float, sin: float, a: float, b: float) -> float:
+    """Distance from a point at ``(dx, dy)`` from a box's centre to the box of half-extents
+    ``(a, b)`` turned by the angle of ``cos, sin`` (0 inside)."""
+    lx, ly = cos * dx + sin * dy, -sin * dx + cos * dy
+    return math.hypot(max(abs(lx) - a, 0.0), max(abs(ly) - b, 0.0))

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import torch
 
 from sosrl.envs.box_pushing.config import BoxPushingConfig
-from sosrl.envs.geometry import box_reach, point_box_sqdist, sector_matrix, to_world
+from sosrl.envs.geometry import points_near_cells, sector_matrix, to_world
 from sosrl.envs.step import pushes_total
 
 # SPEC §2 push table, box frame: push direction (unit) and rotation sign per action.
@@ -51,6 +51,21 @@ class BoxPushingParams:
     """``[E, 2]``: each world's heavy-box static friction, the net translation (px) and turn
     (rad) a step's pushes must exceed to move it; None where every world has the paper's box
     (``push_threshold`` may differ between worlds: a complexity study's cells train as one)."""
+    wall_points: torch.Tensor | None = None
+    """``[P, 2]``: the walls as sampled points (``walls: points``); None: the world's edges."""
+    wall_tolerance: float = 5.0
+    wall_grid: tuple[torch.Tensor, tuple[float, float, float, int, int]] | None = None
+    """The wall points gridded for the check points' test
+    (:func:`~sosrl.envs.geometry.points_near_cells`)."""
+    check_offsets: torch.Tensor | None = None
+    """``[C, 2]``: box-frame offsets of the perimeter check points (see
+    :func:`check_point_offsets`)."""
+    collision_test: str = "path"
+    goal_test: str = "outline"
+    sensor_obstacles: str = "extent"
+    sensor_heading: float = 0.0
+    """Radians from the box x-axis to the sensor's reference axis."""
+    goal_bearing: str = "box_to_goal"
 
     @classmethod
     def from_config(
@@ -79,6 +94,7 @@ class BoxPushingParams:
         friction = [(k * cfg.push_distance, k * rad) for k in thresholds]
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
+        walls = t(cfg.wall_points).reshape(-1, 2) if cfg.walls == "points" else None
         return cls(
             half_extents=cfg.half_extents,
             push_table=t(table),
@@ -91,7 +107,34 @@ class BoxPushingParams:
             start_pose=t((x, y, math.radians(deg))),
             sectors=sector_matrix(8, t(0.0)),
             friction=t(friction) if any(thresholds) else None,
+            wall_points=walls,
+            wall_tolerance=cfg.wall_tolerance,
+            wall_grid=None if walls is None else points_near_cells(walls, cfg.wall_tolerance, 10.0),
+            check_offsets=t(check_point_offsets(cfg.half_extents, cfg.check_points)),
+            collision_test=cfg.collision_test,
+            goal_test=cfg.goal_test,
+            sensor_obstacles=cfg.sensor_obstacles,
+            sensor_heading=math.radians(cfg.sensor_heading),
+            goal_bearing=cfg.goal_bearing,
         )
+
+
+def check_point_offsets(
+    half_extents: tuple[float, float], counts: tuple[int, int]
+) -> list[tuple[float, float]]:
+    """Box-frame offsets of the perimeter check points (SPEC §2, authors' column): ``n`` evenly
+    spaced on each long side (y = ±b), corners included, and ``m`` evenly spaced strictly
+    between the corners of each short side (x = ±a); each coordinate truncated towards zero
+    to a whole pixel, as the authors' ``int``. (9, 3) on a 150 × 60 box: their 24 points, the
+    long sides' at x = 75, 56, 37, 18, 0, -18, ..., the short sides' at y = -15, 0, 15."""
+    a, b = half_extents
+    n, m = counts
+    along = [math.trunc(a - k * 2.0 * a / (n - 1)) for k in range(n)]
+    across = [math.trunc(-b + k * 2.0 * b / (m + 1)) for k in range(1, m + 1)]
+    return [
+        *((float(x), float(side * b)) for side in (1, -1) for x in along),
+        *((float(side * a), float(y)) for side in (1, -1) for y in across),
+    ]
 
 
 class Path(NamedTuple):
@@ -140,28 +183,6 @@ def static_friction(local: torch.Tensor, friction: torch.Tensor) -> torch.Tensor
     slowed = torch.where(spin.abs() > turn, spin - torch.sign(spin) * turn, 0.0)
     spin = torch.where(turn > 0, slowed, spin)
     return torch.stack((tx, ty, spin), dim=-1)
-
-
-def contact_along(params: BoxPushingParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
-    """Collision and goal tests on the substep poses of ``path`` → ``([E], [E])`` bool.
-
-    Collision: at some substep the outline touches a wall (a corner at or past an edge) or an
-    obstacle (distance from the disc centre to the box <= radius). Goal: at some substep the
-    outline reaches the goal line (max corner x >= goal_line_x). SPEC §2, "Episode end".
-    """
-    cos, sin = torch.cos(path.theta), torch.sin(path.theta)  # [S, E]
-    reach_x, reach_y = box_reach(cos, sin, params.half_extents)
-    x, y = path.x, path.y
-    width, height = params.world_size
-    # Signed clearance to the walls, then to each obstacle (squared): contact where <= 0.
-    clearance = torch.minimum(x - reach_x, width - x - reach_x)
-    clearance = torch.minimum(clearance, torch.minimum(y - reach_y, height - y - reach_y))
-    for ox, oy, r in params.discs:
-        sqdist = point_box_sqdist(ox, oy, x, y, cos, sin, params.half_extents)
-        clearance = torch.minimum(clearance, sqdist - r * r)
-    collided = clearance.amin(dim=0) <= 0.0
-    reached = (x + reach_x).amax(dim=0) >= params.goal_line_x
-    return collided, reached
 
 
 def region_points(pose: torch.Tensor, half_extents: tuple[float, float]) -> torch.Tensor:

@@ -14,7 +14,8 @@ import torch
 from tensordict import TensorDictBase
 
 from sosrl.envs.box_pushing.config import BoxPushingConfig
-from sosrl.envs.box_pushing.dynamics import BoxPushingParams, contact_along, step_motion
+from sosrl.envs.box_pushing.contact import contact_along
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams, step_motion
 from sosrl.envs.box_pushing.observation import N_SECTORS, observe
 from sosrl.envs.box_pushing.render import render_frame
 from sosrl.envs.box_pushing.reward import COMPONENTS, BoxPushingRewards, reward_and_end

@@ -1,10 +1,11 @@
-"""Named box-pushing layouts (SPEC §2, "Layouts"): where the box starts, the obstacles, the goal.
+"""Named box-pushing layouts (SPEC §2, "Layouts"): where the box starts, the obstacles, the goal,
+the walls.
 
 ``env.layout`` names one; its values fill the layout keys (``box_start``, ``obstacles``,
-``goal``, ``goal_line_x``) that a config leaves out, so a layout can still be adjusted key by key
-(``env.layout=gap env.goal_line_x=540``). Every layout is solvable: :data:`ROUTES` holds, per
-layout, a sequence of team moves that brings the box to the goal line without contact, which a
-test plays.
+``goal``, ``goal_line_x``, ``walls``, ``wall_points``) that a config leaves out, so a layout can
+still be adjusted key by key (``env.layout=gap env.goal_line_x=540``). Every layout is
+solvable: :data:`ROUTES` holds, per layout, a sequence of team moves that brings the box to the
+goal line without contact, which a test plays.
 
 - ``default``: the paper's layout as sosrl reads it — the box upright at the left, a small disc
   in the middle of the way.
@@ -12,11 +13,46 @@ test plays.
 - ``gap``: two large discs leave a gap of 150 px, narrower than the box is long (225) and wider
   than it is wide (90): the box must be turned flat to pass.
 - ``rotated``: the default obstacle, the box starting at 40°.
+- ``authors``: the authors' implementation (SPEC §2, its column): the box upright at (120, 240),
+  a disc of radius 15 at (270, 240) on the straight way, the goal point (450, 240) and its line
+  15 px beyond, and walls of 160 sampled points (:func:`authors_wall_points`) — a left wall, top
+  and bottom walls that converge into a funnel, and a corridor open at its far end.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+EDGES: dict[str, Any] = {"walls": "edges", "wall_points": ()}
+"""The layout keys of walls at the world's edges (every layout but ``authors``)."""
+
+
+def _wall_pixels() -> list[tuple[int, int]]:
+    """The authors' walls as whole pixels, in their order (SPEC §2, authors' column): each
+    pixel of the 601 × 481 frame belongs to the first of seven walls it lies on, and the walls'
+    pixels follow one another, each wall's by increasing x (the left wall's by increasing y).
+
+    Coordinates are the authors' own (their screen's y points down); sosrl takes them as they
+    are in its y-up world, a mirror image that the layout's symmetry about y = 240 makes the
+    same task (every rule reads the same in either frame).
+    """
+    top = [(x, 24) for x in range(20, 301)]
+    bottom = [(x, 456) for x in range(20, 301)]
+    left = [(20, y) for y in range(25, 456)]
+    # The funnel: y = 16x/25 - 168 and y = -16x/25 + 648, truncated to whole pixels (floor
+    # of the exact fraction; the authors' float arithmetic gives the same for every x).
+    upper = [(x, (16 * x - 168 * 25) // 25) for x in range(301, 451)]
+    lower = [(x, (-16 * x + 648 * 25) // 25) for x in range(301, 451)]
+    corridor_top = [(x, 120) for x in range(451, 601)]
+    corridor_bottom = [(x, 360) for x in range(451, 601)]
+    return top + bottom + left + upper + lower + corridor_top + corridor_bottom
+
+
+def authors_wall_points() -> tuple[tuple[float, float], ...]:
+    """The 160 wall points of the authors' layout: every 10th pixel of :func:`_wall_pixels`,
+    counted across the walls' seams, so that each wall's samples start at another offset."""
+    return tuple((float(x), float(y)) for x, y in _wall_pixels()[::10])
+
 
 LAYOUTS: dict[str, dict[str, Any]] = {
     "default": {
@@ -24,29 +60,39 @@ LAYOUTS: dict[str, dict[str, Any]] = {
         "obstacles": ((330.0, 240.0, 10.0),),
         "goal": (520.0, 240.0),
         "goal_line_x": 520.0,
+        **EDGES,
     },
     "two_obstacles": {
         "box_start": (130.0, 240.0, 90.0),
         "obstacles": ((300.0, 150.0, 25.0), (420.0, 330.0, 25.0)),
         "goal": (520.0, 240.0),
         "goal_line_x": 520.0,
+        **EDGES,
     },
     "gap": {
         "box_start": (130.0, 240.0, 90.0),
         "obstacles": ((330.0, 75.0, 90.0), (330.0, 405.0, 90.0)),
         "goal": (520.0, 240.0),
         "goal_line_x": 520.0,
+        **EDGES,
     },
     "rotated": {
         "box_start": (160.0, 240.0, 40.0),
         "obstacles": ((330.0, 240.0, 10.0),),
         "goal": (520.0, 240.0),
         "goal_line_x": 520.0,
+        **EDGES,
+    },
+    "authors": {
+        "box_start": (120.0, 240.0, 90.0),
+        "obstacles": ((270.0, 240.0, 15.0),),
+        "goal": (450.0, 240.0),
+        "goal_line_x": 465.0,
+        "walls": "points",
+        "wall_points": authors_wall_points(),
     },
 }
 """Each layout's values of the layout keys."""
-
-LAYOUT_KEYS = ("box_start", "obstacles", "goal", "goal_line_x")
 
 # Team moves of two agents (SPEC §2 push table): actions 1 and 4 turn the box -10° in place;
 # 3 and 4 push it 10 px along +y of the box frame; 0 and 1 along -y; 5 and 5 push 10 px along +x.
@@ -57,6 +103,10 @@ ROUTES: dict[str, list[tuple[int, int]]] = {
     "two_obstacles": [TURN] * 9 + [AHEAD] * 40,
     "gap": [TURN] * 9 + [AHEAD] * 40,
     "rotated": [TURN] * 4 + [SIDE_PLUS] * 6 + [AHEAD] * 40,
+    # The authors' box (150 x 60): flat, 60 px aside (clear of the disc by 15 px), then 28
+    # steps to put its front past 465. (The paper's 225 x 90 box, turning, sweeps a disc of
+    # radius 121 px, which the funnel leaves no room for without touching a wall.)
+    "authors": [TURN] * 9 + [SIDE_PLUS] * 6 + [AHEAD] * 28,
 }
 """Per layout, the moves of a team of two that solve it (played by a test)."""
 

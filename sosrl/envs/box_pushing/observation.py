@@ -11,16 +11,28 @@ import math
 import torch
 
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams
-from sosrl.envs.geometry import TWO_PI, atan2, disc_targets, sector_hits, wall_targets
+from sosrl.envs.geometry import (
+    TWO_PI,
+    atan2,
+    disc_targets,
+    point_sectors,
+    sector_hits,
+    wall_targets,
+)
 
 N_SECTORS = 8
 """Eight 45° sectors counter-clockwise from the box x-axis (SPEC §2)."""
 
 
 def goal_angle(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
-    """θ_g ``[E]`` in radians, ``[0, 2π)``: the box x-axis relative to the centre→goal direction."""
+    """θ_g ``[E]`` in radians, ``[0, 2π)`` (SPEC §2): the sensor's axis (the box x-axis turned
+    by ``sensor_heading``) relative to the centre→goal direction; with ``goal_bearing:
+    goal_in_box`` the goal's direction relative to that axis, the same angle of opposite sign
+    (the authors')."""
     to_goal = atan2(params.goal[1] - pose[..., 1], params.goal[0] - pose[..., 0])
-    angle = torch.remainder(pose[..., 2] - to_goal, TWO_PI)
+    axis = pose[..., 2] + params.sensor_heading
+    turn = axis - to_goal if params.goal_bearing == "box_to_goal" else to_goal - axis
+    angle = torch.remainder(turn, TWO_PI)
     return torch.where(angle >= TWO_PI, angle - TWO_PI, angle)  # remainder can round up to 2π
 
 
@@ -32,21 +44,38 @@ def goal_distance(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
 def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch.Tensor:
     """Sector bits ``[E, 8]`` (0/1 in the pose's dtype): walls or obstacles seen.
 
-    SPEC §2: sector k covers [k·45°, (k+1)·45°) from the box x-axis; a bit is 1 when any point of
-    an obstacle or a wall lies in that sector within ``radius`` of the box centre. Exact: see
-    :func:`~sosrl.envs.geometry.wall_targets` and :func:`~sosrl.envs.geometry.disc_targets`.
-    Sectors are treated as closed: a wall or disc that only touches the boundary ray between two
-    sectors lights both (the spec's half-open sectors would light one). Such exact tangencies
-    can occur on the 5-px lattice of poses, but whether a float computation lands exactly on
-    them is decided by rounding, so no implementation can honour the half-open rule reliably.
+    SPEC §2: sector k covers [k·45°, (k+1)·45°) from the sensor's axis (the box x-axis turned by
+    ``sensor_heading``); a bit is 1 when any point of an obstacle or a wall lies in that sector
+    within ``radius`` of the box centre. Wall edges and discs are exact (see
+    :func:`~sosrl.envs.geometry.wall_targets` and :func:`~sosrl.envs.geometry.disc_targets`);
+    wall points, and the discs' centres alone with ``sensor_obstacles: centre`` (the authors'),
+    are points, seen strictly within ``radius`` in half-open sectors, as the authors bin them
+    (:func:`~sosrl.envs.geometry.point_sectors`). For edges and discs sectors are closed: a
+    wall or disc that only touches the boundary ray between two sectors lights both (the spec's
+    half-open sectors would light one). Such exact tangencies can occur on the 5-px lattice of
+    poses, but whether a float computation lands exactly on them is decided by rounding, so no
+    implementation can honour the half-open rule reliably.
     """
-    x, y, theta = pose[:, 0], pose[:, 1], pose[:, 2]
+    x, y = pose[:, 0], pose[:, 1]
+    theta = pose[:, 2] + params.sensor_heading
     cos, sin = torch.cos(theta), torch.sin(theta)
-    vx, vy, tau = wall_targets(x, y, cos, sin, params.world_size, N_SECTORS, radius)
-    if params.discs:
-        dvx, dvy, dtau = disc_targets(x, y, cos, sin, params.disc_tensor, N_SECTORS, radius)
-        vx, vy, tau = torch.cat((vx, dvx)), torch.cat((vy, dvy)), torch.cat((tau, dtau))
-    return sector_hits(vx, vy, tau, params.sectors)
+    exact, points = [], []
+    if params.wall_points is None:
+        exact.append(wall_targets(x, y, cos, sin, params.world_size, N_SECTORS, radius))
+    else:
+        points.append(params.wall_points)
+    if params.discs and params.sensor_obstacles == "centre":
+        points.append(params.disc_tensor[:, :2])
+    elif params.discs:
+        exact.append(disc_targets(x, y, cos, sin, params.disc_tensor, N_SECTORS, radius))
+    bits = None
+    if exact:
+        vx, vy, tau = (torch.cat(parts) for parts in zip(*exact, strict=True))
+        bits = sector_hits(vx, vy, tau, params.sectors)
+    if points:
+        seen = point_sectors(x, y, cos, sin, torch.cat(points), N_SECTORS, radius)
+        bits = seen if bits is None else torch.maximum(bits, seen)
+    return bits
 
 
 def observe(

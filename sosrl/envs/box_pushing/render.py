@@ -22,6 +22,7 @@ from sosrl.envs.drawing import (
     BOX_FILL,
     GOAL,
     OBSTACLE,
+    WALL,
     Canvas,
 )
 from sosrl.envs.geometry import box_corners
@@ -34,8 +35,12 @@ def _pose_tensor(pose: Sequence[float] | torch.Tensor) -> torch.Tensor:
 
 
 def draw_layout(canvas: Canvas, cfg: BoxPushingConfig) -> None:
-    """Walls, obstacles, the goal line and the goal point."""
-    canvas.walls()
+    """Walls (the world's edges, or each wall point as a dot), obstacles, the goal line and the
+    goal point."""
+    if cfg.walls == "edges":
+        canvas.walls()
+    for x, y in cfg.wall_points if cfg.walls == "points" else ():
+        canvas.disc(x, y, 2.5, WALL)
     for x, y, r in cfg.obstacles:
         canvas.disc(x, y, r, OBSTACLE)
     canvas.line((cfg.goal_line_x, 0.0), (cfg.goal_line_x, cfg.world_size[1]), GOAL, 2)

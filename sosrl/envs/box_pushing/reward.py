@@ -43,6 +43,10 @@ class BoxPushingRewards:
     """w4 · R_goal."""
     max_steps: torch.Tensor
     """Steps at which an episode is truncated (long)."""
+    rotation_reward: str = "goal_angle"
+    """α of R_rot: ``goal_angle`` or ``heading`` (the same in every world)."""
+    goal_and_collision: str = "collision"
+    """What a step that both collides and reaches the goal is (the same in every world)."""
 
     @classmethod
     def of(
@@ -61,6 +65,8 @@ class BoxPushingRewards:
             collision=column(c.weights[2] * c.collision_reward for c in configs),
             goal=column(c.weights[3] * c.goal_reward for c in configs),
             max_steps=column((c.max_steps for c in configs), torch.long),
+            rotation_reward=configs[0].rotation_reward,
+            goal_and_collision=configs[0].goal_and_collision,
         )
 
 
@@ -78,18 +84,26 @@ def reward_and_end(
     Args:
         rewards: each world's weights and time limit.
         collided, reached: ``[E]`` bool, from
-            :func:`~sosrl.envs.box_pushing.dynamics.contact_along`.
+            :func:`~sosrl.envs.box_pushing.contact.contact_along`.
         steps_done: ``[E]`` long, steps taken in the episode including this one.
 
-    The terms are w1·R_dis, w2·W_f·R_rot, w3·R_col and w4·R_goal. A step with both a collision
-    and the goal counts as a collision (SPEC §2 tie rule). An episode that reaches
-    ``max_steps`` without terminating is truncated, not terminated.
+    The terms are w1·R_dis, w2·W_f·R_rot, w3·R_col and w4·R_goal; R_rot's angle is the goal
+    angle θ_g, or the box's heading (``rotation_reward: heading``, the authors'). A step with
+    both a collision and the goal counts as a collision (SPEC §2 tie rule), or, with
+    ``goal_and_collision: success`` (the authors'), as a success paid both rewards. An
+    episode that reaches ``max_steps`` without terminating is truncated, not terminated.
     """
-    success = reached & ~collided
+    if rewards.goal_and_collision == "success":
+        success, collided_outcome = reached, collided & ~reached
+    else:
+        success, collided_outcome = reached & ~collided, collided
     r_dis = goal_distance(params, pose_old) - goal_distance(params, pose_new)
     r_dis = r_dis * rewards.distance_scale
-    r_rot = torch.cos(goal_angle(params, pose_new) - goal_angle(params, pose_old))
-    r_rot = r_rot - rewards.rotation_offset
+    if rewards.rotation_reward == "heading":
+        turn = pose_new[..., 2] - pose_old[..., 2]  # the step's own turn (cos ignores wrapping)
+    else:
+        turn = goal_angle(params, pose_new) - goal_angle(params, pose_old)
+    r_rot = torch.cos(turn) - rewards.rotation_offset
     dtype = pose_new.dtype
     components = {
         "distance": rewards.distance * r_dis,
@@ -97,4 +111,4 @@ def reward_and_end(
         "collision": rewards.collision * collided.to(dtype),
         "goal": rewards.goal * success.to(dtype),
     }
-    return StepResult.of(components, success, collided, steps_done, rewards.max_steps)
+    return StepResult.of(components, success, collided_outcome, steps_done, rewards.max_steps)
