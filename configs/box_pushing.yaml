@@ -7,7 +7,8 @@ env:
   box_size: [225, 90]
   layout: default                  # box_start [130, 240, 90] (x, y, degrees), obstacles
                                    # [[330, 240, 10]] (discs x, y, r), goal [520, 240],
-                                   # goal_line_x 520 [ours]; or two_obstacles, gap, rotated
+                                   # goal_line_x 520 [ours], walls at the edges; or
+                                   # two_obstacles, gap, rotated, authors
   sensor_range: 150
   push_distance: 5
   push_rotation: 5                 # degrees
@@ -20,6 +21,17 @@ env:
   goal_reward: 900
   max_steps: 500
   distance_input: false
+  # How contact, the sensor and the reward are computed: the paper's text here; the authors'
+  # implementation in box_pushing_authors.yaml (SPEC §2, its column).
+  goal_test: outline               # or check_points
+  collision_test: path             # or check_points
+  check_points: [9, 3]
+  wall_tolerance: 5                # with walls: points (the authors layout)
+  sensor_obstacles: extent         # or centre
+  sensor_heading: 0                # degrees from the box x-axis
+  goal_bearing: box_to_goal        # or goal_in_box
+  rotation_reward: goal_angle      # or heading
+  goal_and_collision: collision    # or success
 train:                             # SPEC §1
   runs: 100
   episodes: 16000
@@ -32,6 +44,11 @@ train:                             # SPEC §1
   eps_end: 0.005
   eps_steps: 100000
   target_update: 200
+  target_update_unit: env          # what target_update counts: env steps, or updates (SPEC §1)
+  learning_starts: 0               # warm-up env steps: no update, ε held (the authors': 2000)
+  learn_every: 1                   # an update every k-th env step (the authors': 5)
+  init: torch                      # or tf1: weights N(0, 0.3), biases 0.1 (the authors')
+  greedy_max_steps: 0              # the greedy test's step limit (0: env.max_steps; authors' 201)
   loss: l2
   double_dqn: false
   device: cpu

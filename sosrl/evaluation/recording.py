@@ -10,6 +10,7 @@ ffmpeg plugin, the ``video`` extra).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from sosrl.evaluation.deployment import draw_teams
 from sosrl.evaluation.play import play
 from sosrl.files import atomic_write
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.config import ExperimentConfig, episode_env
+from sosrl.trainers.config import ExperimentConfig, episode_env, greedy_env
 from sosrl.trainers.hooks import HookContext, cpu_copy, greedy_test_of
 
 SUFFIXES = (".gif", ".mp4")
@@ -70,10 +71,15 @@ def record(
     noise: float = 0.0,
     seed: int = 0,
     scale: float = 1.0,
+    max_steps: int = 0,
 ) -> Recording:
-    """Play ``episodes`` episodes of run ``run``'s team of ``n_agents`` and draw each step."""
+    """Play ``episodes`` episodes of run ``run``'s team of ``n_agents`` and draw each step;
+    each ends at the team's episode limit, or at ``max_steps`` env steps where that is not 0
+    (the greedy test's cap, ``train.greedy_max_steps``)."""
     gen = torch.Generator().manual_seed(seed)
     env_cfg = episode_env(cfg, n_agents)
+    if max_steps:
+        env_cfg = dataclasses.replace(env_cfg, max_steps=max_steps)
     out = Recording([], [], [])
     for e in range(episodes):
         team = team_of(networks, run, n_agents, gen)
@@ -122,7 +128,8 @@ def greedy_video(
     """Run ``run``'s greedy episode, one frame per step and the start, ``[1, T + 1, 3, H, W]``
     (uint8) as ``SummaryWriter.add_video`` takes it, at ``scale`` of the world's size. Greedy
     play is deterministic, so this is the episode of the run's greedy test."""
-    recording = record(cfg, networks, run, cfg.n_agents, 1, scale=scale)
+    cap = greedy_env(cfg).max_steps
+    recording = record(cfg, networks, run, cfg.n_agents, 1, scale=scale, max_steps=cap)
     return np.stack(recording.episodes[0]).transpose(0, 3, 1, 2)[None]
 
 

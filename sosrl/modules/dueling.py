@@ -15,11 +15,21 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Literal, get_args
 
 import torch
 from torch import nn
 
 from sosrl.envs.step import N_ACTIONS
+
+Init = Literal["torch", "tf1"]
+"""How :class:`BatchedDuelingQNet` initialises its weights (``train.init``)."""
+TF1_WEIGHT_STD = 0.3
+"""``init="tf1"``: the standard deviation of every initial weight, drawn from Normal(0, 0.3),
+not truncated (SPEC §1: the value of the authors' TensorFlow 1 implementation)."""
+TF1_BIAS = 0.1
+"""``init="tf1"``: every initial bias, of the hidden layers and of both dueling heads V and A
+(SPEC §1: the value of the authors' TensorFlow 1 implementation)."""
 
 
 def dueling_fold(out: torch.Tensor) -> torch.Tensor:
@@ -129,10 +139,14 @@ class BatchedDuelingQNet(nn.Module):
         seeds: one seed per run; run ``r``'s N networks are drawn from a generator seeded with
             ``seeds[r]`` alone, so a run's initial weights do not depend on R or on the other
             runs. Defaults to ``range(R)``.
+        init: ``"torch"``: layers initialised like ``torch.nn.Linear`` (weights and biases
+            uniform in ``±1/sqrt(in_l)``); ``"tf1"``: the authors' TensorFlow 1 initialisers,
+            every weight from Normal(0, :data:`TF1_WEIGHT_STD`) and every bias
+            :data:`TF1_BIAS` (``train.init``, SPEC §1).
 
     Parameters are stored as ``weights[l]`` ``[R·N, in_l, out_l]`` and ``biases[l]``
     ``[R·N, 1, out_l]``, network ``k = r·N + n``; the last layer holds V in column 0 and A after
-    it. Layers are initialised like ``torch.nn.Linear`` (uniform in ``±1/sqrt(in_l)``).
+    it.
 
     Example:
         >>> net = BatchedDuelingQNet(n_runs=4, n_agents=3, in_features=9, hidden=(16,))
@@ -153,8 +167,11 @@ class BatchedDuelingQNet(nn.Module):
         seeds: Sequence[int] | None = None,
         device: torch.device | str | None = None,
         dtype: torch.dtype | None = None,
+        init: Init = "torch",
     ):
         super().__init__()
+        if init not in get_args(Init):
+            raise ValueError(f"init must be one of {get_args(Init)}, got {init!r}")
         for name, value in (
             ("n_runs", n_runs),
             ("n_agents", n_agents),
@@ -182,9 +199,13 @@ class BatchedDuelingQNet(nn.Module):
                 gen = torch.Generator().manual_seed(seed)
                 rows = slice(r * n_agents, (r + 1) * n_agents)
                 for w, b in zip(weights, biases, strict=True):
-                    bound = 1.0 / math.sqrt(w.shape[1])
-                    w[rows].uniform_(-bound, bound, generator=gen)
-                    b[rows].uniform_(-bound, bound, generator=gen)
+                    if init == "tf1":  # SPEC §1: the authors' implementation
+                        w[rows].normal_(0.0, TF1_WEIGHT_STD, generator=gen)
+                        b[rows].fill_(TF1_BIAS)
+                    else:
+                        bound = 1.0 / math.sqrt(w.shape[1])
+                        w[rows].uniform_(-bound, bound, generator=gen)
+                        b[rows].uniform_(-bound, bound, generator=gen)
         self.weights = nn.ParameterList(nn.Parameter(w.to(device)) for w in weights)
         self.biases = nn.ParameterList(nn.Parameter(b.to(device)) for b in biases)
 

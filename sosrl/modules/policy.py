@@ -18,7 +18,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 
-from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing, Init
 from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.streams import run_seeds
 
@@ -75,11 +75,13 @@ def q_net_for_env(
     hidden: Sequence[int],
     *,
     seeds: Sequence[int] | None = None,
+    init: Init = "torch",
 ) -> BatchedDuelingQNet:
     """Networks for ``env``, one per (world, agent): sizes read from the env's specs.
 
     The env's worlds are the runs (``batch_size = [R]``); its agent group gives N, the
-    observation width F and the number of actions A.
+    observation width F and the number of actions A. ``seeds`` and ``init`` (``train.init``:
+    ``"torch"`` or ``"tf1"``) are :class:`~sosrl.modules.dueling.BatchedDuelingQNet`'s.
     """
     if len(env.batch_size) != 1:
         raise ValueError(f"expected an env batched over runs, batch_size={tuple(env.batch_size)}")
@@ -95,6 +97,7 @@ def q_net_for_env(
         seeds=seeds,
         device=env.device,
         dtype=obs_spec.dtype,
+        init=init,
     )
 
 

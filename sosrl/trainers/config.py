@@ -31,8 +31,9 @@ class TrainConfig:
     """An env-step budget per run as well (0: none): training ends at ``env_steps`` env steps
     or at ``episodes`` episodes, whichever comes first, and a run stopped by the step budget
     keeps its networks as of that step (its open episode is not recorded). Counted in env
-    steps whatever ``step_unit`` is — each env step is one gradient step of every network —
-    so that teams whose episodes differ in length get the same updates."""
+    steps whatever ``step_unit`` is — each env step is one gradient step of every network (or
+    each ``learn_every``-th after ``learning_starts``) — so that teams whose episodes differ in
+    length get the same updates."""
     hidden: tuple[int, ...] = (16,)
     """Hidden layer widths of each agent's dueling Q-network."""
     buffer_size: int = 1_000
@@ -45,15 +46,51 @@ class TrainConfig:
     eps_init: float = 1.0
     eps_end: float = 0.005
     eps_steps: int = 100_000
-    """Env steps over which ε falls linearly from eps_init to eps_end."""
+    """Env steps (of ``step_unit``) over which ε falls linearly from eps_init to eps_end, from
+    the end of the warm-up (``learning_starts``) on."""
     target_update: int = 200
-    """Env steps between hard copies of each network into its target."""
+    """Steps between hard copies of each network into its target: env steps (of
+    ``step_unit``), or gradient updates with ``target_update_unit: update``."""
+    target_update_unit: Literal["env", "update"] = "env"
+    """What ``target_update`` counts (SPEC §1): ``env`` steps (of ``step_unit``, converted to
+    env steps as ``eps_steps`` is), or gradient ``update``s — the authors' implementation copies
+    every 200 learning steps. With ``update``, the targets are copied after every
+    ``target_update``-th update, that is before update ``target_update + 1``, ``2·target_update
+    + 1``, …: the authors' copy before every ``target_update``-th update counted from the first
+    (whose first copy, before anything is learned, changes nothing). A count of updates is not
+    converted by ``step_unit``."""
+    learning_starts: int = 0
+    """Env steps of warm-up (SPEC §1, the authors' implementation: 2,000): no gradient update
+    and no annealing of ε during them, so the agents act with ``eps_init`` (uniform random
+    actions at 1.0) while their memories fill. Env step ``t`` (1-based, ``Learner.env_steps``)
+    is followed by an update iff ``t > learning_starts``, ``t % learn_every == 0`` and the
+    memories hold a mini-batch; ε anneals by one step after each env step ``t >
+    learning_starts``, so the ε of env step ``t`` is that of step ``t − learning_starts`` of a
+    training without warm-up. The authors count env steps from 0 (their step ``s`` is our
+    ``t − 1``), so with the same condition their first update comes one env step later than
+    ours: a one-step offset. Counted in env steps whatever ``step_unit`` is."""
+    learn_every: int = 1
+    """One gradient update of every network after every ``learn_every``-th env step (SPEC §1:
+    1, the paper's; the authors' implementation: 5), counted from step 1 (see
+    ``learning_starts``). Counted in env steps whatever ``step_unit`` is."""
+    init: Literal["torch", "tf1"] = "torch"
+    """The networks' initial weights, drawn from each run's own seed: ``torch``, as
+    ``torch.nn.Linear`` (uniform in ``±1/sqrt(fan_in)``, weights and biases); or ``tf1``, the
+    authors' implementation's TensorFlow 1 initialisers: every weight from Normal(0, 0.3) (not
+    truncated) and every bias 0.1, the hidden layers' and both dueling heads' (V and A)
+    (:data:`~sosrl.modules.dueling.TF1_WEIGHT_STD`, :data:`~sosrl.modules.dueling.TF1_BIAS`)."""
     step_unit: Literal["env", "agent"] = "env"
     """What ``eps_steps``, ``target_update`` and the env's ``max_steps`` count (SPEC §1, the
     paper's ambiguous "training step"): ``env`` steps (one decision of every agent), or
     ``agent`` decisions — "each time an agent chooses its action" — N of them per env step, so
     that a team of N ends an episode after ``ceil(max_steps / N)`` env steps and anneals ε and
     copies its targets N times as often per env step."""
+    greedy_max_steps: int = 0
+    """The step limit of the greedy test at the end of training and in the greedy-score hook
+    (0: the training episodes' own, ``env.max_steps`` as ``step_unit`` counts it). In env steps
+    of the test episode whatever ``step_unit`` is; it may be shorter or longer than the
+    training's limit. The authors' implementation stops its greedy test after 200 steps
+    (``steps > 200``: 201 env steps) while its training episodes run to 501."""
     loss: Literal["l2", "smooth_l1"] = "l2"
     """Squared TD error (the paper's) or Huber."""
     double_dqn: bool = False
@@ -93,6 +130,7 @@ class TrainConfig:
             "batch_size",
             "eps_steps",
             "target_update",
+            "learn_every",
             "log_every",
         ):
             value = getattr(self, field)
@@ -122,7 +160,13 @@ class TrainConfig:
             f"must not exceed eps_init ({self.eps_init}): ε anneals downwards",
         )
         check_device(self.device, f"{p}device")
-        for field in ("env_steps", "checkpoint_every", "eval_every"):
+        for field in (
+            "env_steps",
+            "learning_starts",
+            "greedy_max_steps",
+            "checkpoint_every",
+            "eval_every",
+        ):
             value = getattr(self, field)
             check(value >= 0, f"{p}{field}", value, "must be an integer >= 0")
         # The evaluation hooks' settings fail here, not at their first call hours into training.
@@ -183,3 +227,12 @@ def episode_env(cfg: ExperimentConfig, n_agents: int | None = None) -> Any:
     if cfg.train.step_unit == "env":
         return cfg.env
     return dataclasses.replace(cfg.env, max_steps=in_env_steps(cfg.env.max_steps, cfg, n_agents))
+
+
+def greedy_env(cfg: ExperimentConfig) -> Any:
+    """The env config of the greedy test of ``cfg``'s team: :func:`episode_env`, its time limit
+    set to ``train.greedy_max_steps`` env steps where that is not 0 (SPEC §1, the authors'
+    shorter greedy test), so that the env truncates the test episode there."""
+    env_cfg = episode_env(cfg)
+    cap = cfg.train.greedy_max_steps
+    return dataclasses.replace(env_cfg, max_steps=cap) if cap else env_cfg

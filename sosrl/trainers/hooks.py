@@ -25,7 +25,7 @@ from sosrl.envs.registry import get_task, make_env
 from sosrl.evaluation.play import EpisodeResult, greedy_test
 from sosrl.evaluation.transfer import network_sets, transfer_test
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.config import ExperimentConfig, episode_env
+from sosrl.trainers.config import ExperimentConfig, episode_env, greedy_env
 
 
 @dataclass
@@ -50,8 +50,9 @@ def greedy_test_of(
     cfg: ExperimentConfig, networks: BatchedDuelingQNet, seed: int, device: str = "cpu"
 ) -> EpisodeResult:
     """The greedy test (SPEC §4) of ``networks`` (``R × N``, on ``device``): one episode of
-    each run's team in a world of its own, the worlds' start seeded by ``seed``."""
-    env_cfg = episode_env(cfg)
+    each run's team in a world of its own, the worlds' start seeded by ``seed``, its time limit
+    ``train.greedy_max_steps`` env steps where that is set (:func:`greedy_env`)."""
+    env_cfg = greedy_env(cfg)
     env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, env_cfg, device=device, seed=seed)
     return greedy_test(env, networks, env_cfg.max_steps)
 

@@ -2,11 +2,12 @@
 
 ``R`` runs of a team of ``N`` agents train together: the env holds one world per run, the
 Q-module one network per (run, agent), the replay buffer one memory per (run, agent). A
-``Collector`` steps all worlds with the ε-greedy policy one step at a time; after every step each
-network takes one gradient step on its own mini-batch of its own memory (``DQNLoss`` with a TD(0)
+``Collector`` steps all worlds with the ε-greedy policy one step at a time; after every step (or
+every ``train.learn_every``-th, after a warm-up of ``train.learning_starts`` steps) each network
+takes one gradient step on its own mini-batch of its own memory (``DQNLoss`` with a TD(0)
 target, reduced per network so that no run rescales another's gradient), Adam updates all
 weights elementwise, and ``HardUpdate`` copies every network into its target every
-``target_update`` env steps. Runs share no data: see the tests for the proof.
+``target_update`` env steps (or updates). Runs share no data: see the tests for the proof.
 
 :func:`train` reads top to bottom and returns its result; it writes nothing but the checkpoint
 it is given. :func:`train_pack` trains several cells as one (:mod:`~sosrl.trainers.pack`), each
@@ -188,31 +189,45 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     """One env step of every run: store it, anneal ε, record episodes (the final networks of
     the runs that end their training here kept), update, copy targets.
 
+    The schedule (SPEC §1; ``train.learning_starts``, ``learn_every``, ``target_update_unit``
+    of the learner's config): env step ``t`` (1-based, ``learner.env_steps`` after the call)
+    anneals ε iff ``t > learning_starts``, and is followed by one update of every network iff
+    also ``t % learn_every == 0`` and the memories hold a mini-batch of ``batch_size``; the
+    target updater steps once per env step, or once after each update.
+
     Returns ``(env steps so far, the mini-batch's storage indices ``(rows, cols)`` (see
     :meth:`~sosrl.trainers.replay.PerNetworkReplayBuffer.draw`) or None, per-network losses or
     None)``.
     ``clock``, when given, is called with each phase's name as the phase ends (``"store"``,
-    ``"bookkeeping"``, ``"draw"``, ``"update"``, ``"target"``; no draw or update before a
-    mini-batch is there): how ``sosrl bench --breakdown`` times a step's phases.
+    ``"bookkeeping"``, ``"draw"``, ``"update"``, ``"target"``; no draw or update at a step
+    not followed by an update): how ``sosrl bench --breakdown`` times a step's phases.
     """
     mark = clock or _no_clock
+    tc = learner.pack.base.train
     learner.env_steps += 1
+    step = learner.env_steps
+    learning = step > tc.learning_starts  # SPEC §1: past the warm-up
     learner.buffer.add_step(batch)
     mark("store")
-    learner.explore.step(1)
-    just_done = learner.log.record(batch) | learner.log.stop(learner.env_steps)
+    if learning:
+        learner.explore.step(1)
+    just_done = learner.log.record(batch) | learner.log.stop(step)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done)
     mark("bookkeeping")
     drawn = losses = None
-    if learner.buffer.filled >= batch_size:
+    per_update = tc.target_update_unit == "update"
+    if learning and step % tc.learn_every == 0 and learner.buffer.filled >= batch_size:
         drawn = learner.buffer.draw()
         mark("draw")
         losses = learner.update(learner.buffer.stored, *drawn)
         mark("update")
-    learner.target.step()  # copies every target_update env steps
+        if per_update:
+            learner.target.step()  # copies after every target_update-th update
+    if not per_update:
+        learner.target.step()  # copies every target_update env steps
     mark("target")
-    return learner.env_steps, drawn, losses
+    return step, drawn, losses
 
 
 def _no_clock(phase: str) -> None:

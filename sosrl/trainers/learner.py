@@ -47,6 +47,8 @@ class Learner:
     policy: TensorDictSequential
     loss: DQNLoss
     target: HardUpdate
+    """Copies the networks into their targets on every ``train.target_update``-th call of
+    ``step()``: called once per env step, or once per update (``train.target_update_unit``)."""
     optim: torch.optim.Optimizer
     update: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
     """``update(stored, rows, cols)``: one gradient step of every network on its mini-batch at
@@ -89,7 +91,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         per_world=per_world,
     )
     env.set_world_seeds(seeds)
-    net = q_net_for_env(env, tc.hidden, seeds=seeds)
+    net = q_net_for_env(env, tc.hidden, seeds=seeds, init=tc.init)
     actor = q_actor(net, env.full_action_spec)
     eps_steps = in_env_steps(tc.eps_steps, cfg)  # SPEC §1: train.step_unit
     explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, eps_steps, seeds)
@@ -126,7 +128,11 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         if k.startswith("reward_")
     )
     log = EpisodeLog(runs, tc.episodes, components, tc.env_steps)
-    target = make_target_updater(loss, in_env_steps(tc.target_update, cfg))
+    # SPEC §1: every target_update env steps (of train.step_unit), or updates, not converted.
+    copy_every = tc.target_update
+    if tc.target_update_unit == "env":
+        copy_every = in_env_steps(tc.target_update, cfg)
+    target = make_target_updater(loss, copy_every)
     optim = make_optimizer(net, tc.lr)
     return Learner(
         env=env,
