@@ -38,6 +38,23 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         "100 for self-assembly)",
     )
     p.add_argument("--episodes", type=int, default=100, help="test episodes per set")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=0,
+        metavar="N",
+        help="step cap of every test episode, in env steps (default 0: the trained episode "
+        "limit; the authors' noise test: 201)",
+    )
+    p.add_argument(
+        "--select",
+        default="successful",
+        metavar="{successful,best}",
+        help="which runs are the sets: 'successful' (default) draws up to --sets among the runs "
+        "that passed their greedy test (SPEC §4); 'best' tests every run and keeps, per test "
+        "team size, the --sets runs of the highest score at the first noise level (the "
+        "authors' code; it favours high scores)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--out", help="folder for the tables (default RUN_DIR/eval)")
@@ -50,6 +67,8 @@ OPTIONS = {
     "team_sizes": "--team-sizes",
     "sets": "--sets",
     "episodes": "--episodes",
+    "max_steps": "--max-steps",
+    "select": "--select",
 }
 """The option of each field of :class:`~sosrl.rundir.EvalConfig`."""
 
@@ -84,7 +103,14 @@ def parse_noise(text: str) -> tuple[float, ...]:
 def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     sets = EvalConfig.sets if args.sets is None else args.sets  # checked now, chosen below
-    spec = EvalConfig(parse_noise(args.noise), parse_sizes(args.team_sizes), sets, args.episodes)
+    spec = EvalConfig(
+        parse_noise(args.noise),
+        parse_sizes(args.team_sizes),
+        sets,
+        args.episodes,
+        args.max_steps,
+        args.select,
+    )
     try:
         spec.validate()
     except ConfigError as err:  # named as the user wrote it
@@ -104,10 +130,18 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--out", str(out), "its results.csv or .json is a folder")
     task = get_task(cfg.task)
     unit = task.score_name
-    # A setting is tested only where some network set qualifies (SPEC §4).
-    qualifying = greedy_success(summary).any() or not task.transfer_from_successful
+    # A setting is tested only where some network set qualifies (SPEC §4); "best" tests all.
+    qualifying = (
+        spec.select == "best" or greedy_success(summary).any() or not task.transfer_from_successful
+    )
     settings = len(spec.noise) * len(spec.team_sizes or (cfg.n_agents,)) if qualifying else 0
     print(f"evaluating {run_dir} ({cfg.task}, trained with N = {cfg.n_agents})")
+    if spec.select == "best":
+        kept = min(spec.sets, cfg.train.runs)
+        print(
+            f"  sets: the best {kept} of {cfg.train.runs} runs per test team size, ranked by "
+            f"their score at p = {spec.noise[0]} (a selection that favours high scores)"
+        )
     bar = progress_bar(
         settings, "transfer tests", "test", enabled=settings and not args.no_progress
     )

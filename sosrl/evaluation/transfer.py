@@ -5,12 +5,15 @@ Networks trained with ``#Tr`` agents are deployed as teams of ``#Ts`` agents (se
 trained run) ``episodes`` test episodes are played, each with its own draw of the team; all
 episodes of all sets run as one batched env. A set's score is the mean episode score (box-pushing:
 % of successful episodes); the result is the mean ± SEM over sets.
+
+Which runs are the sets: :func:`network_sets` (SPEC §4: drawn from the runs whose greedy test
+succeeded), or :func:`best_runs`, the authors' choice: the runs of the highest transfer scores.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import torch
@@ -54,6 +57,15 @@ class TransferResult:
         d["runs"] = " ".join(map(str, self.runs))
         return {**d, "sets": len(self.runs), "score_mean": self.mean, "score_sem": self.sem}
 
+    def subset(self, runs: Sequence[int]) -> TransferResult:
+        """The same setting with only the sets of ``runs`` (each one of :attr:`runs`), in the
+        order given."""
+        score = dict(zip(self.runs, self.set_scores, strict=True))
+        missing = [r for r in runs if r not in score]
+        if missing:
+            raise ValueError(f"runs {missing} were not tested (tested: {self.runs})")
+        return replace(self, runs=list(runs), set_scores=[score[r] for r in runs])
+
 
 def sets_per_batch_for(networks: BatchedDuelingQNet, n_test: int, episodes: int) -> int:
     """How many network sets to play at once so that the deployed (copied) weights stay under
@@ -73,6 +85,27 @@ def network_sets(
     if len(runs) > limit:
         runs = runs[torch.randperm(len(runs), generator=generator)[:limit]].sort().values
     return runs.tolist()
+
+
+def best_runs(scores: torch.Tensor | Sequence[Sequence[float]], k: int) -> list[int]:
+    """The ``k`` columns of ``scores`` ``[levels, R]`` (each run's score at each noise level, in
+    the order the levels are listed) that rank highest, in ascending order.
+
+    Runs rank by their score at the first level, descending; ties by the later levels in
+    order, then by the lower index (the authors' lexicographic sort, made deterministic).
+    ``k`` larger than R keeps every run. The rule ranks on the very scores that are then
+    reported, so their mean over the kept runs is biased upwards (see docs/evaluation.md).
+    """
+    table = torch.as_tensor(scores, dtype=torch.float64)
+    if table.ndim != 2 or table.shape[0] < 1:
+        raise ValueError(f"scores must be [levels >= 1, runs], got shape {tuple(table.shape)}")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if torch.isnan(table).any():
+        raise ValueError("scores hold NaN, which does not rank")
+    columns = table.T.tolist()  # [R][levels]
+    order = sorted(range(len(columns)), key=lambda r: (*(-x for x in columns[r]), r))
+    return sorted(order[:k])
 
 
 @torch.no_grad()

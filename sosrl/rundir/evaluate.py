@@ -3,22 +3,33 @@
 :func:`evaluate_run` reads ``config.yaml``, ``networks.pt`` and ``summary.json`` (the greedy test
 made at the end of training), then for every noise level and test team size plays the transfer
 test (SPEC §4) and returns one table row per setting, with the greedy score first.
+
+Two options reproduce the authors' public implementation instead of the paper's text:
+``max_steps`` (their noise test stops each episode after 201 steps, while training allows 501)
+and ``select="best"`` (they report the best half of the seeds, ranked per test team size on
+the reported scores themselves; see docs/evaluation.md for the bias this brings).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import torch
 
 from sosrl.config import check
-from sosrl.evaluation.transfer import network_sets, transfer_test
+from sosrl.evaluation.transfer import best_runs, network_sets, transfer_test
+from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.rundir.read import greedy_scores, greedy_success, read_run
 from sosrl.statistics import standard_error
 from sosrl.trainers.config import ExperimentConfig, episode_env
+
+Selection = Literal["successful", "best"]
+SELECTIONS: tuple[str, ...] = get_args(Selection)
+"""The values of :attr:`EvalConfig.select`."""
 
 
 @dataclass(frozen=True)
@@ -32,6 +43,19 @@ class EvalConfig:
     """Network sets (runs) tested, at most."""
     episodes: int = 100
     """Test episodes per set."""
+    max_steps: int = 0
+    """Step cap of every transfer-test episode, in env steps of the test team (the env
+    truncates there too). 0: the trained config's own episode limit for a team of #Ts
+    (``episode_env``: with ``train.step_unit=agent`` that limit is converted to env steps;
+    this cap is not converted). The authors' noise test: 201."""
+    select: Selection = "successful"
+    """Which runs are the network sets. ``successful``: up to ``sets`` drawn at random among
+    the runs whose greedy test succeeded (box-pushing; self-assembly: among all runs), the same
+    sets for every setting (SPEC §4). ``best``: the authors' choice: every run is tested, then
+    for each test team size the ``min(sets, R)`` runs of the highest score at the first noise
+    level are kept (ties by the later levels in order, then the lower run index), and every
+    noise level of that size is reported over them. It ranks on the reported scores, so it
+    favours high ones (docs/evaluation.md)."""
 
     def validate(self, prefix: str = "") -> None:
         p = f"{prefix}." if prefix else ""
@@ -49,6 +73,20 @@ class EvalConfig:
         )
         check(self.sets >= 1, f"{p}sets", self.sets, "must be >= 1")
         check(self.episodes >= 1, f"{p}episodes", self.episodes, "must be >= 1")
+        check(
+            isinstance(self.max_steps, int)
+            and not isinstance(self.max_steps, bool)
+            and self.max_steps >= 0,
+            f"{p}max_steps",
+            self.max_steps,
+            "must be an integer >= 0 (0: the trained episode limit)",
+        )
+        check(
+            self.select in SELECTIONS,
+            f"{p}select",
+            self.select,
+            f"must be one of {list(SELECTIONS)}",
+        )
 
     def check_layout(self, env: Any, field: str = "team_sizes") -> None:
         """Refuse test team sizes that the layout of ``env`` (a task's env config) cannot
@@ -76,23 +114,43 @@ def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     }
 
 
+def transfer_env(cfg: ExperimentConfig, n_test: int, max_steps: int = 0) -> Any:
+    """The env config of a transfer test of ``n_test`` agents: the trained team's episode
+    limit for that team (:func:`~sosrl.trainers.config.episode_env`), or ``max_steps`` env
+    steps where it is > 0 (:attr:`EvalConfig.max_steps`)."""
+    env_cfg = episode_env(cfg, n_test)  # the time limit of a team of n_test
+    return dataclasses.replace(env_cfg, max_steps=max_steps) if max_steps else env_cfg
+
+
+Progress = Callable[[dict[str, Any]], None]
+"""Called with each transfer row as soon as it is known (with ``select="best"``, the rows of a
+test team size come together, once all its noise levels are played)."""
+
+
 def evaluate_run(
-    run_dir: Path, spec: EvalConfig, seed: int = 0, device: str = "cpu", progress=None
+    run_dir: Path,
+    spec: EvalConfig,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: Progress | None = None,
 ) -> list[dict[str, Any]]:
-    """All table rows for ``run_dir`` under ``spec`` (see the module docstring)."""
+    """All table rows for ``run_dir`` under ``spec`` (see the module docstring): the greedy row,
+    then one transfer row per (noise level, test team size), noise levels outer."""
     spec.validate()
     cfg, networks, summary = read_run(run_dir)
     spec.check_layout(cfg.env)
+    rows = [greedy_row(cfg, summary)]
+    sizes: Sequence[int] = spec.team_sizes or (cfg.n_agents,)
+    if spec.select == "best":
+        return rows + _best_rows(cfg, networks, spec, sizes, seed, device, progress)
     success = torch.from_numpy(greedy_success(summary))
     gen = torch.Generator().manual_seed(seed)
     runs = network_sets(cfg.task, success, spec.sets, gen)
-    rows = [greedy_row(cfg, summary)]
     if not runs:
         return rows  # no successful run to transfer from
-    sizes: Sequence[int] = spec.team_sizes or (cfg.n_agents,)
     for p in spec.noise:
         for n_test in sizes:
-            env_cfg = episode_env(cfg, n_test)  # the time limit of a team of n_test
+            env_cfg = transfer_env(cfg, n_test, spec.max_steps)
             result = transfer_test(
                 cfg.task,
                 env_cfg,
@@ -109,3 +167,42 @@ def evaluate_run(
             if progress is not None:
                 progress(rows[-1])
     return rows
+
+
+def _best_rows(
+    cfg: ExperimentConfig,
+    networks: BatchedDuelingQNet,
+    spec: EvalConfig,
+    sizes: Sequence[int],
+    seed: int,
+    device: str,
+    progress: Progress | None,
+) -> list[dict[str, Any]]:
+    """``select="best"``: every run tested once per (noise level, #Ts); per #Ts the best
+    ``min(sets, R)`` runs by :func:`~sosrl.evaluation.transfer.best_runs` on those scores; the
+    rows over the kept runs, noise levels outer. The authors' code, not SPEC §4's draw."""
+    every_run = list(range(networks.n_runs))
+    kept: dict[tuple[int, int], dict[str, Any]] = {}  # rows by (noise index, size index)
+    for j, n_test in enumerate(sizes):
+        env_cfg = transfer_env(cfg, n_test, spec.max_steps)
+        results = [
+            transfer_test(
+                cfg.task,
+                env_cfg,
+                networks,
+                every_run,
+                n_test,
+                spec.episodes,
+                p,
+                env_cfg.max_steps,
+                seed=seed,
+                device=device,
+            )
+            for p in spec.noise
+        ]
+        best = best_runs([r.set_scores for r in results], spec.sets)
+        for i, result in enumerate(results):
+            kept[i, j] = {"test": "transfer", **result.subset(best).row()}
+            if progress is not None:
+                progress(kept[i, j])
+    return [kept[i, j] for i in range(len(spec.noise)) for j in range(len(sizes))]

@@ -22,9 +22,9 @@ import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
-from sosrl.config import ConfigError, dump_yaml, load_yaml, to_dict
+from sosrl.config import ConfigError, dump_yaml, from_dict, load_yaml, to_dict
 from sosrl.evaluation.recording import require_video_writer
 from sosrl.files import make_folder, write_text
 from sosrl.progress import note, progress_bar
@@ -104,7 +104,7 @@ def planned(
     for cell in cells:  # the tests after training must be playable too
         spec.check_layout(cell.config.env, "eval.team_sizes")
     marker = study_dir / STUDY_RECORD
-    if marker.is_file() and load_yaml(marker) != _record(study, scale, overrides):
+    if marker.is_file() and not _same_record(load_yaml(marker), _record(study, scale, overrides)):
         other = "holds a different study (or scale, or overrides); choose --out"
         raise ConfigError("study", str(study_dir), other)
     for cell in cells:  # a cell directory must hold this cell's config, or nothing
@@ -116,6 +116,19 @@ def planned(
 
 def _record(study: StudyConfig, scale: str, overrides: list[str]) -> dict:
     return {"study": to_dict(study), "scale": scale, "overrides": list(overrides)}
+
+
+def _same_record(held: Any, record: dict) -> bool:
+    """Whether ``held`` (a ``study.yaml``) records the study of ``record``. A record written
+    before a field was added to the schema (``eval.max_steps``, ``eval.select``) lacks it: it
+    is compared with that field at its default, the value it ran with."""
+    if held == record:
+        return True
+    try:
+        study = from_dict(StudyConfig, held["study"], prefix="study")
+    except (KeyError, TypeError, ConfigError):
+        return False
+    return {**held, "study": to_dict(study)} == record
 
 
 def prepare(
