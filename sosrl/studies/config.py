@@ -1,7 +1,8 @@
 """The schema of a study: a grid of configs, R seeds per cell, and how each cell is evaluated.
 
 A study YAML names a ``base`` config (preset or file), a ``grid`` of dotted keys and their values
-(the cells are the grid's cartesian product), ``overrides`` for every cell, one override set per
+(the cells are the grid's cartesian product), ``overrides`` for every cell, named ``variants``
+(sets of overrides that the grid key ``variant`` picks among: an ablation), one override set per
 ``scale`` (``quick``: a few cells and runs that finish on 2 cores; ``medium``, where a study
 defines one: the full grid with fewer runs and a budget at which the learning curves have
 flattened; ``paper``: the paper's runs and episodes), and the ``eval`` to run after each cell's
@@ -35,6 +36,8 @@ STUDY_RECORD = "study.yaml"
 """In a study directory: the study, scale and overrides it was started with."""
 CELL_VALUES = "cell.yaml"
 """In each cell's run directory: the cell's grid values."""
+VARIANT = "variant"
+"""The grid key that picks one of a study's named ``variants`` (not a config key)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,10 @@ class StudyConfig:
     base: str = "box_pushing"
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     overrides: dict[str, Any] = field(default_factory=dict)
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Named sets of dotted overrides (an ablation's variants), picked by the grid key
+    ``variant``; each cell applies its variant's after the study's (and its scale's)
+    overrides and before its other grid values and the command line's."""
     scales: dict[str, Scale] = field(default_factory=dict)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
@@ -82,6 +89,44 @@ class StudyConfig:
                     f"scales.{name}.grid.{key}",
                     key,
                     f"is not a key of grid ({sorted(self.grid)})",
+                )
+        self._validate_variants()
+
+    def _validate_variants(self) -> None:
+        """The ``variant`` grid key and the ``variants`` section come together; every variant
+        the grid (or a scale's grid) lists is defined; no variant sets a grid key."""
+        if self.variants and VARIANT not in self.grid:
+            reason = f"defines variants but the grid has no key {VARIANT} to pick them"
+            raise ConfigError("variants", sorted(self.variants), reason)
+        if VARIANT not in self.grid:
+            return
+        defined = list(self.variants)
+        check(
+            bool(defined),
+            f"grid.{VARIANT}",
+            list(self.grid[VARIANT]),
+            "names variants, but the study defines none (a variants: section)",
+        )
+        listed = {f"grid.{VARIANT}": self.grid[VARIANT]}
+        for name, scale in self.scales.items():  # a scale may pick fewer (or other) variants
+            if VARIANT in scale.grid:
+                listed[f"scales.{name}.grid.{VARIANT}"] = scale.grid[VARIANT]
+        for field_name, values in listed.items():
+            for value in values:
+                check(
+                    isinstance(value, str) and value in self.variants,
+                    field_name,
+                    value,
+                    f"is not a variant of this study (variants: {defined})",
+                )
+        for name, overrides in self.variants.items():
+            for key in overrides:
+                g = grid_key_set_by(str(key), self.grid)
+                check(
+                    g is None,
+                    f"variants.{name}.{key}",
+                    overrides[key],
+                    f"sets grid key {g}, whose cells set it; make it a grid value instead",
                 )
 
     def at(self, scale: str) -> tuple[dict[str, tuple[Any, ...]], dict[str, Any], EvalConfig]:
@@ -120,8 +165,29 @@ def cell_id(values: dict[str, Any]) -> str:
     return values_name(values)
 
 
+def grid_key_set_by(key: str, grid: dict[str, Any]) -> str | None:
+    """The grid key that the dotted override key ``key`` would set, or None: the key itself,
+    a section holding it (``env`` for ``env.w_f``), or a part of it."""
+    for g in grid:
+        if key == g or g.startswith(key + ".") or key.startswith(g + "."):
+            return g
+    return None
+
+
+def cell_overrides(
+    study: StudyConfig, common: dict[str, Any], values: dict[str, Any], overrides: list[str]
+) -> list[str]:
+    """A cell's overrides of the study's base, in the order they apply: the study's common
+    ones (its ``overrides``, then its scale's), the cell's variant's (when the grid has the key
+    ``variant``), the cell's other grid values, and the command line's ``overrides``."""
+    variant = study.variants.get(values[VARIANT], {}) if VARIANT in values else {}
+    grid_values = {k: v for k, v in values.items() if k != VARIANT}
+    return [*_dotted(common), *_dotted(variant), *_dotted(grid_values), *overrides]
+
+
 def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
-    """Every cell's resolved config; any invalid value fails here, naming the cell."""
+    """Every cell's resolved config; any invalid value fails here, naming the cell (see
+    :func:`cell_overrides` for the order in which overrides apply)."""
     if scale not in SCALES:
         raise ConfigError("--scale", scale, f"must be one of {list(SCALES)}")
     if scale == "medium" and scale not in study.scales:
@@ -131,21 +197,21 @@ def plan(study: StudyConfig, scale: str, overrides: list[str]) -> list[Cell]:
     grid, common, _ = study.at(scale)
     for text in overrides:  # applied after the grid's values, they would replace them unseen
         key = ".".join(parse_override(text)[0])
-        for g in grid:  # the key itself, a section holding it (env={w_f: 5}), or a part of it
-            if key == g or g.startswith(key + ".") or key.startswith(g + "."):
-                raise ConfigError(
-                    key,
-                    text,
-                    f"sets grid key {g} of study {study.name!r}, whose cells set it "
-                    f"({list(grid[g])}); run another study to change it",
-                )
+        g = grid_key_set_by(key, grid)  # e.g. env={w_f: 5} sets env.w_f
+        if g is not None:
+            raise ConfigError(
+                key,
+                text,
+                f"sets grid key {g} of study {study.name!r}, whose cells set it "
+                f"({list(grid[g])}); run another study to change it",
+            )
     base = read_source(study.base)
     cells = []
     keys = list(grid)
     for combo in itertools.product(*(grid[k] for k in keys)):
         values = dict(zip(keys, combo, strict=True))
         try:
-            cfg = build(apply_overrides(base, [*_dotted(common), *_dotted(values), *overrides]))
+            cfg = build(apply_overrides(base, cell_overrides(study, common, values, overrides)))
         except ConfigError as err:
             raise ConfigError(
                 f"cell {cell_id(values)}: {err.field}", err.value, err.reason

@@ -9,6 +9,7 @@ its file-only back-end.
 
 from __future__ import annotations
 
+import itertools
 from collections import defaultdict
 from collections.abc import Sequence
 from typing import Any
@@ -42,11 +43,12 @@ def groups(cells: Sequence[CellData], key: str) -> dict[str, list[CellData]]:
     return out
 
 
-def _legend(axes: Sequence, fontsize: int = 8) -> None:
-    """The legend of a figure's lines: inside the first axes for a few, beside the last in
-    columns of 20 for many (a 40-cell study's legend does not fit inside any axes)."""
+def _legend(axes: Sequence, fontsize: int = 8, inside: int = 12) -> None:
+    """The legend of a figure's lines: inside the first axes for up to ``inside`` lines, beside
+    the last in columns of 20 for more (a 40-cell study's legend does not fit inside any
+    axes)."""
     handles, labels = axes[0].get_legend_handles_labels()
-    if len(labels) <= 12:
+    if len(labels) <= inside:
         axes[0].legend(fontsize=fontsize)
         return
     columns = -(-len(labels) // 20)
@@ -135,30 +137,49 @@ def reward_split(cells: Sequence[CellData]):
     return fig
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P")
+"""A line's marker (and dashes) by its tenth: matplotlib's ten colours repeat after ten lines,
+so the eleventh line differs from the first by its marker and dashes."""
+
+
 def score_against(
     cells: Sequence[CellData], by_cell: dict[str, dict], key: str, xlabel: str, title: str
 ):
     """Greedy score (± SEM over runs) against the grid key ``key``, a line per other value
-    (``n_agents``: quality of knowledge vs team size; ``env.w_f``: W_f sensitivity)."""
+    (``n_agents``: quality of knowledge vs team size, e.g. a line per variant of an ablation;
+    ``env.w_f``: W_f sensitivity). With several lines against team size, each line's points
+    are shifted a little sideways (a sixteenth of the closest sizes' gap from the next line's,
+    all within a third of it, the ticks at the sizes themselves) so that their error bars do
+    not hide each other; more than six lines put the legend beside the axes, where it covers
+    no point."""
     fig, ax = pyplot().subplots(figsize=(7, 4.5))
-    for text, group in groups(cells, key).items():
+    lines = groups(cells, key)
+    sizes = sorted({c.values[key] for c in cells}) if key == "n_agents" else []
+    gap = min((b - a for a, b in itertools.pairwise(sizes)), default=1)
+    step = min(gap / 16, gap / 3 / (len(lines) - 1)) if len(lines) > 1 else 0.0
+    for i, (text, group) in enumerate(lines.items()):
         group = sorted(group, key=lambda c: c.values[key])
-        xs = [c.values[key] if key == "n_agents" else str(c.values[key]) for c in group]
+        shift = (i - (len(lines) - 1) / 2) * step
+        xs = [c.values[key] + shift if sizes else str(c.values[key]) for c in group]
         ax.errorbar(
             xs,
             [by_cell[c.id]["greedy_score"] for c in group],
             yerr=[by_cell[c.id]["greedy_sem"] for c in group],
-            marker="o",
+            color=f"C{i % 10}",
+            marker=MARKERS[i // 10 % len(MARKERS)],
+            linestyle="-" if i // 10 % 2 == 0 else "--",
             capsize=3,
             label=text,
         )
+    if sizes:
+        ax.set_xticks(sizes)
     ax.set(
         xlabel=xlabel,
         ylabel="greedy test score (mean ± SEM over runs)",
         title=title,
         ylim=(-5, 105),
     )
-    ax.legend(fontsize=8)
+    _legend([ax], inside=6)
     return fig
 
 

@@ -14,9 +14,11 @@ Figures (SPEC §5, :mod:`sosrl.studies.figures`), each drawn when the study's gr
 * ``transfer_heatmap.png`` — the #Tr × #Ts matrix of transfer scores;
 * ``trajectory.png`` — the motion trace of a successful greedy episode (best cell).
 
-Tables: ``cells.csv`` (and ``.json``), ``transfer.csv`` (and ``.json``), ``magic_team_size.json``;
-then ``report.md`` laying it all out. Every file is written atomically; the figures also go to
-the study's TensorBoard (``STUDY_DIR/tb``). The statistics are :mod:`sosrl.statistics`'.
+Tables: ``cells.csv`` (and ``.json``), ``transfer.csv`` (and ``.json``), ``magic_team_size.json``,
+``ablation.csv`` (and ``.json``) where the grid has the key ``variant``
+(:mod:`sosrl.studies.ablation`); then ``report.md`` laying it all out. Every file is written
+atomically; the figures also go to the study's TensorBoard (``STUDY_DIR/tb``). The statistics
+are :mod:`sosrl.statistics`'.
 """
 
 from __future__ import annotations
@@ -28,16 +30,20 @@ from typing import Any
 from sosrl.files import atomic_write, make_folder, write_json, write_table, write_text
 from sosrl.rundir.layout import TRAJECTORY
 from sosrl.statistics import best_sizes, final_mean, magic_team_size, standard_error
-from sosrl.studies import figures
+from sosrl.studies import ablation, figures
 from sosrl.studies.cells import CellData, read_study
 
 
 def make_report(study_dir: Path) -> Path:
     """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder."""
     record, cells = read_study(study_dir)
+    grid = ablation.study_grid(record)  # None unless the grid has named variants
+    if grid is not None:  # the variants in the study's order, not the folders'
+        cells = ablation.in_variant_order(cells, grid[ablation.VARIANT])
     out = study_dir / "report"
     make_folder(out)
     rows = cell_rows(cells)
+    table, shown_groups = ablation.ablation_rows(grid, rows) if grid is not None else ([], [])
     transfer = transfer_rows(cells)
     magic = magic_sizes(cells)
     best = max(cells, key=lambda c: c.greedy_score.mean())
@@ -51,8 +57,13 @@ def make_report(study_dir: Path) -> Path:
     if transfer:
         write_table(transfer, out / "transfer")
     write_json(out / "magic_team_size.json", magic)
+    if table:
+        write_table(table, out / "ablation")
     no_sets = [c.id for c in cells if not any(r["test"] == "transfer" for r in c.rows)]
-    write_text(out / "report.md", markdown(record, rows, transfer, magic, shown, no_sets))
+    text = markdown(
+        record, rows, transfer, magic, shown, no_sets, ablation.markdown(table, shown_groups)
+    )
+    write_text(out / "report.md", text)
     return out
 
 
@@ -180,8 +191,10 @@ def markdown(
     magic: dict[str, dict],
     shown: Sequence[tuple[str, str]],
     no_sets: Sequence[str],
+    ablation_lines: Sequence[str] = (),
 ) -> str:
-    """``report.md``: the cells, the magic team size, the transfer table and the figures."""
+    """``report.md``: the cells, the ablation table (``ablation_lines``, where the study has
+    variants), the magic team size, the transfer table and the figures."""
     lines = [f"# Study {record['study']['name']} ({record['scale']} scale)", ""]
     if record.get("overrides"):
         lines += [f"Overrides: `{' '.join(record['overrides'])}`", ""]
@@ -196,6 +209,8 @@ def markdown(
             f"| {r['cell']} | {r['runs']} | {r['greedy_score']:.1f} | "
             f"{r['greedy_sem']:.1f} | {r['final_return']:.1f} |"
         )
+    if ablation_lines:
+        lines += ["", *ablation_lines]
     if magic:
         lines += [
             "",
@@ -235,5 +250,8 @@ def markdown(
     lines += ["", "## Figures", ""]
     for name, title in shown:
         lines += [f"### {title}", "", f"![{title}]({name})", ""]
-    lines += ["Tables: `cells.csv`, `transfer.csv` (and `.json`), `magic_team_size.json`.", ""]
+    tables = "`cells.csv`, `transfer.csv` (and `.json`), `magic_team_size.json`"
+    if ablation_lines:
+        tables += ", `ablation.csv` (and `.json`)"
+    lines += [f"Tables: {tables}.", ""]
     return "\n".join(lines)
