@@ -341,3 +341,19 @@ def test_cells_with_the_schedule_keys_pack_as_alone_and_differing_ones_do_not():
     assert difference(cells[0], config(*AUTHORS, "train.learn_every=5")) == "train.learn_every"
     with pytest.raises(ValueError, match=r"differs from cell 0 in train\.init"):
         Pack((cells[0], config(*AUTHORS, "train.init=torch")))
+
+
+def test_cells_differing_in_the_greedy_tests_cap_pack_and_each_keeps_its_own_test():
+    # The cap changes no training step, so the cells share one training; each cell's greedy
+    # test still ends at its own cap (an immovable box: every test episode times out).
+    cells = (
+        config(*HEAVY, "train.env_steps=20"),
+        config(*HEAVY, "train.env_steps=20", "train.greedy_max_steps=9"),
+    )
+    assert difference(*cells) is None
+    packed = train_pack(Pack(cells))
+    for cell, result in zip(cells, packed, strict=True):
+        alone = train(cell)
+        assert same(list(result.networks.parameters()), list(alone.networks.parameters()))
+        assert torch.equal(result.greedy.length, alone.greedy.length)
+    assert [r.greedy.length.tolist() for r in packed] == [[60, 60], [9, 9]]

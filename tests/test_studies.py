@@ -1,5 +1,6 @@
 """Studies and reports: a tiny study end to end, resume, bad configs, the magic team size."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from helpers import EASY_STUDY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
+from sosrl.experiment import load_config
 from sosrl.statistics import best_sizes, curve_with_sem, magic_team_size
 from sosrl.studies.config import load_study, plan
 
@@ -414,3 +416,32 @@ def test_the_learning_curves_of_forty_cells_fit_their_figure_with_the_legend_bes
         fig.canvas.draw()
         beside = legend.get_window_extent().x0 >= axes.get_window_extent().x1
         assert beside, draw.__name__
+
+
+def test_the_authors_study_presets_plan():
+    for name in ("box_pushing_authors_team_sizes", "box_pushing_authors_ablation"):
+        study = load_study(name)
+        quick, medium, paper = (plan(study, s, []) for s in ("quick", "medium", "paper"))
+        assert 1 <= len(quick) < len(medium) <= len(paper)
+        # paper: the authors' 100 runs of 8,000 episodes
+        assert all((c.config.train.runs, c.config.train.episodes) == (100, 8000) for c in paper)
+        for c in medium:  # 48 runs (a SEM of at most ~7 points), a step budget binding first
+            tc = c.config.train
+            assert tc.runs >= 48 and tc.compile, name
+            assert 0 < tc.env_steps < tc.episodes * c.config.env.max_steps, name
+            assert tc.learning_starts + tc.eps_steps < tc.env_steps, name
+    ablation = load_study("box_pushing_authors_ablation")
+    cells = {c.id: c.config for c in plan(ablation, "paper", [])}
+    authors = load_config("box_pushing_authors", ["n_agents=3", "train.runs=100"])
+    full = cells["variant=full,n_agents=3"]
+    assert full == dataclasses.replace(
+        authors, train=dataclasses.replace(authors.train, episodes=8000)
+    )
+    for name, overrides in ablation.variants.items():
+        cfg = cells[f"variant={name},n_agents=3"]
+        assert (cfg == full) == (name == "full"), name  # every other variant changes something
+        for key in overrides:  # and each key it names differs from the full variant's
+            section, field = key.split(".")
+            assert getattr(getattr(cfg, section), field) != getattr(getattr(full, section), field)
+    medium = {c.id.split(",")[0] for c in plan(ablation, "medium", [])}
+    assert len(medium) == 11 and medium < {f"variant={v}" for v in ablation.variants}

@@ -8,8 +8,9 @@ configs) and its runs' seeds. Every random draw of a run comes from its own seed
 trained in a pack gives bit-identical results (CPU) to the cell trained alone.
 
 Cells can share a training when their configs agree in everything but the env fields that may
-differ between worlds (``PER_WORLD``: reward parameters and the time limit), the seed, and
-where they are written (``train.out_dir``, ``train.name``) — and are not on self-assembly's
+differ between worlds (``PER_WORLD``: reward parameters and the time limit), the seed, the
+greedy test's step cap (``train.greedy_max_steps``, applied by each cell's own test) and where
+they are written (``train.out_dir``, ``train.name``) — and are not on self-assembly's
 pymunk back-end (see :func:`can_pack`).
 """
 
@@ -36,7 +37,8 @@ def pack_key(cfg: ExperimentConfig) -> ExperimentConfig:
     env = cfg.env
     defaults = type(env)()
     same_env = dataclasses.replace(env, **{f: getattr(defaults, f) for f in type(env).PER_WORLD})
-    train = dataclasses.replace(cfg.train, out_dir="", name="")
+    # The greedy test's cap changes no step of the training: each cell's own test applies it.
+    train = dataclasses.replace(cfg.train, out_dir="", name="", greedy_max_steps=0)
     return dataclasses.replace(cfg, seed=0, env=same_env, train=train)
 
 
