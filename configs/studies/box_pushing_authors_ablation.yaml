@@ -55,16 +55,16 @@ scales:
       sets: 4
       episodes: 10
       max_steps: 201
-  medium:           # the issue's ten differences, 48 runs a cell (a SEM of at most about 7
-    grid:           # points), the team-size study's medium budget (docs/studies.md)
+  medium:           # ten differences, 48 runs a cell (a SEM of at most about 7 points),
+    grid:           # 30,000 env steps a run: half the team-size study's, for 36 trainings
       variant: [full, text_weights, text_box, text_layout, text_goal_test, text_collision_test,
                 learn_every_step, no_warmup, target_in_env_steps, text_test_cap, push_mean]
     overrides:
       train.runs: 48
       train.episodes: 10000
-      train.env_steps: 50000
+      train.env_steps: 30000
       train.eps_end: 0.05
-      train.eps_steps: 20000
+      train.eps_steps: 15000
       train.compile: true
     eval:
       noise: [0.1]

@@ -32,10 +32,10 @@ scales:
       episodes: 20
       max_steps: 201
   medium:           # every cell with 48 runs (a SEM of at most about 7 points on the greedy
-    overrides:      # score), a step budget at which the curves have flattened (docs/studies.md)
+    overrides:      # score), 60,000 env steps a run, ε down to 0.05 by step 22,000
       train.runs: 48
       train.episodes: 10000
-      train.env_steps: 50000
+      train.env_steps: 60000
       train.eps_end: 0.05
       train.eps_steps: 20000
       train.compile: true
