@@ -861,6 +861,11 @@ ARGUMENTS = [
     C("doctor-not-a-run", "doctor {empty}", "{empty}"),
     C("doctor-a-file", "doctor {file}", "{file}"),
     C("unknown-command", "frobnicate", "frobnicate", argparse=True),
+    STUDY("study-estimate-with-status", "--estimate --status", "--estimate"),
+    STUDY("study-estimate-override-sets-grid-key", "--estimate n_agents=3", "n_agents"),
+    STUDY("study-estimate-no-medium-scale", "--estimate --scale medium", "--scale"),
+    STUDY("study-estimate-other-overrides", "--estimate train.lr=0.5", "{study}"),
+    STUDY("study-estimate-no-such-preset", "--estimate", "no_such_study", source="no_such_study"),
 ]
 
 CASES = [*CONFIG_VALUES, *YAML_FILES, *PATHS, *ARTEFACTS, *ARGUMENTS]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from contextlib import ExitStack
 from pathlib import Path
@@ -14,7 +15,14 @@ from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.files import check_folder
 from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
-from sosrl.studies.config import SCALES, STUDY_RECORD, load_study
+from sosrl.studies.config import SCALES, STUDY_RECORD, StudyConfig, load_study
+from sosrl.studies.estimate import (
+    Calibrator,
+    Workers,
+    estimate_study,
+    format_estimate,
+    local_cluster,
+)
 from sosrl.studies.lease import STALE_AFTER
 from sosrl.studies.runner import LocalBackend, StudyFailed, planned, run_study
 from sosrl.studies.status import format_status, study_status
@@ -71,6 +79,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         action="store_true",
         help="print every cell's state, episodes and score, and the time left; train nothing",
     )
+    p.add_argument(
+        "--estimate",
+        action="store_true",
+        help="predict the wall time and peak memory of every training and of the study on "
+        "this machine (with --cluster: on its workers), from a short calibration; train and "
+        "write nothing",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,12 +103,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--dashboard", True, "needs --cluster local[:K]")
     if args.cluster is not None:
         parse_cluster(args.cluster)
+    if args.estimate and args.status:
+        raise ConfigError("--estimate", True, "cannot be combined with --status")
     out = check_folder(args.out, "--out")
     study = load_study(args.study)
     if args.status:
         return _status(study, args)
     planned(study, args.scale, list(args.overrides), out)  # a mismatch: before any cluster
     torch.set_num_threads(args.threads)
+    if args.estimate:
+        return _estimate(study, out, args)
     options = {
         "progress": not args.no_progress,
         "pack": not args.no_pack,
@@ -119,7 +138,43 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _status(study, args: argparse.Namespace) -> int:
+def _estimate(study: StudyConfig, out: Path, args: argparse.Namespace) -> int:
+    """``--estimate``: plan the study for the workers it would have, calibrate, print the
+    prediction; nothing is written and no cluster is started (a running scheduler is asked
+    for its workers)."""
+    workers = Workers()
+    if args.cluster is not None:
+        kind, where = parse_cluster(args.cluster)
+        if kind == "local":  # as connect() would start it
+            count = where or max(1, (os.cpu_count() or 1) // args.threads)
+            workers = local_cluster(count, args.threads)
+        else:
+            with connect(args.cluster, threads=args.threads) as client:
+                backend = DaskBackend(client)
+                label = f"on the {backend.slots} worker threads of {args.cluster}"
+                workers = Workers(backend.slots, backend.slot_bytes, False, None, label)
+    note = None
+    if not args.no_progress and sys.stderr.isatty():
+
+        def note(text: str) -> None:
+            print(text, file=sys.stderr, flush=True)
+
+    estimate = estimate_study(
+        study,
+        args.scale,
+        list(args.overrides),
+        out,
+        workers=workers,
+        pack=not args.no_pack,
+        pack_max=args.pack_max,
+        threads=args.threads,
+        calibrator=Calibrator(note=note),
+    )
+    print(format_estimate(estimate))
+    return 0
+
+
+def _status(study: StudyConfig, args: argparse.Namespace) -> int:
     study_dir, cells = planned(study, args.scale, list(args.overrides), Path(args.out))
     rows = study_status(study_dir, cells, stale_after=args.lease_timeout)
     units = {c.id: get_task(c.config.task).score_name for c in cells}
