@@ -131,6 +131,15 @@ def _same_record(held: Any, record: dict) -> bool:
     return {**held, "study": to_dict(study)} == record
 
 
+def check_local(study: StudyConfig, scale: str, overrides: list[str], out: Path) -> None:
+    """Refuse, before anything, a study to train in this process with a cell too large for
+    this machine's memory or one filming its tests without a video writer."""
+    for cell in planned(study, scale, overrides, out)[1]:
+        check_fits([cell.config])
+        if cell.config.train.eval_video:
+            require_video_writer("train.eval_video")
+
+
 def prepare(
     study: StudyConfig, scale: str, overrides: list[str], out: Path
 ) -> tuple[Path, list[Cell]]:
@@ -172,10 +181,7 @@ def run_study(
     """
     backend = backend or LocalBackend()
     if isinstance(backend, LocalBackend):  # a cluster's workers are sized by their limits
-        for cell in planned(study, scale, overrides, out)[1]:
-            check_fits([cell.config])
-            if cell.config.train.eval_video:
-                require_video_writer("train.eval_video")
+        check_local(study, scale, overrides, out)
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
     backend.probe(study_dir)
