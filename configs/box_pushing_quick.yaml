@@ -1,4 +1,4 @@
-# Box-pushing on the paper's layout, small enough to show learning on 2 cores in ~3 minutes:
+# Box-pushing on the paper's layout, small enough to show learning on a laptop's 2 cores:
 # 16 runs of a team of 4 for 300 episodes of at most 150 steps, exploration over 20,000 steps.
 # Every key left out takes the paper's value (see box_pushing.yaml).
 task: box_pushing

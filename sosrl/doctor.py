@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from sosrl.config import ConfigError, from_dict, load_yaml
-from sosrl.errors import InputError
-from sosrl.experiment import preset_dir
+from sosrl.errors import CheckpointConfigError, CheckpointVersionError, InputError
+from sosrl.experiment import ExperimentConfig, preset_dir
 from sosrl.files import stale_temporaries
 from sosrl.rundir.layout import (
     CHECKPOINT,
@@ -27,6 +27,7 @@ from sosrl.rundir.layout import (
     EPISODES,
     EVAL,
     EVAL_TABLE,
+    FINAL_OUTPUTS,
     NETWORKS,
     PACK_RECORD,
     SUMMARY,
@@ -35,19 +36,12 @@ from sosrl.rundir.layout import (
     training_lock,
 )
 from sosrl.rundir.read import read_eval_table, read_networks, read_run_config, read_summary
-from sosrl.studies.config import CELL_VALUES, STUDY_RECORD, StudyConfig
-from sosrl.studies.units import cell_state
+from sosrl.studies.config import StudyConfig
+from sosrl.studies.layout import CELL_VALUES, STUDY_RECORD, cell_dirs, cell_state, pack_dirs
 from sosrl.trainers.checkpoint import check_belongs
-from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.episodes import load_episodes
 
 PNG = b"\x89PNG\r\n\x1a\n"
-MISMATCH = "was trained under another config"
-"""How :func:`~sosrl.trainers.checkpoint.check_belongs` begins when config.yaml was edited."""
-OTHER_FORMAT = "checkpoint format"
-"""How :func:`~sosrl.trainers.checkpoint.read_checkpoint` begins for another version's file."""
-FINAL = (EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
-"""A finished run's outputs, made from its final checkpoint."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +53,8 @@ class Finding:
     path: Path
     state: str
     detail: str = ""
+    error: InputError | OSError | None = field(default=None, compare=False, repr=False)
+    """What the loader raised for a ``broken`` file: the repair depends on its type."""
 
 
 @dataclass
@@ -86,7 +82,7 @@ class Report:
             value = check()
         except (InputError, OSError) as err:
             detail = _without_path(" ".join(str(err).split()), path)
-            self.findings.append(Finding(path, "broken", detail))
+            self.findings.append(Finding(path, "broken", detail, err))
             return None
         self.findings.append(Finding(path, "ok"))
         return value if value is not None else True
@@ -94,6 +90,10 @@ class Report:
     def state_of(self, path: Path) -> str | None:
         """The state recorded for ``path`` (None: not checked)."""
         return next((f.state for f in reversed(self.findings) if f.path == path), None)
+
+    def error_of(self, path: Path) -> InputError | OSError | None:
+        """What the loader of ``path`` raised (None: it passed, or was not checked)."""
+        return next((f.error for f in reversed(self.findings) if f.path == path), None)
 
     def drop(self, path: Path) -> None:
         self.findings = [f for f in self.findings if f.path != path]
@@ -133,27 +133,33 @@ def _training(report: Report, folder: Path) -> Report:
         _leftovers(report, run_dir)
     if folder not in run_dirs:
         _leftovers(report, folder)
-    outputs = [d / name for d in run_dirs for name in FINAL]
+    outputs = [d / name for d in run_dirs for name in FINAL_OUTPUTS]
     finished = all(report.state_of(p) == "ok" for p in outputs)
     checkpoint = folder / CHECKPOINT
     report.add(checkpoint, lambda: check_belongs(checkpoint, configs))
     state = report.state_of(checkpoint)
-    detail = next(f.detail for f in report.findings if f.path == checkpoint)
-    if finished and (state == "missing" or detail.startswith(OTHER_FORMAT)):
+    problem = report.error_of(checkpoint)
+    if finished and (state == "missing" or isinstance(problem, CheckpointVersionError)):
         report.drop(checkpoint)  # only a resume needs it
         report.findings.append(Finding(checkpoint, "ok"))
         state = "ok"
-    report.repairs += _repairs(report, folder, outputs, state, detail)
+    report.repairs += _repairs(report, folder, outputs, state, problem)
     return report
 
 
 def _repairs(
-    report: Report, folder: Path, outputs: list[Path], state: str, detail: str
+    report: Report,
+    folder: Path,
+    outputs: list[Path],
+    state: str,
+    problem: InputError | OSError | None,
 ) -> list[str]:
     """The commands that complete or restore a run or pack directory: a resume makes every
     output that is missing from the final checkpoint (or trains again from the beginning when
-    none was ever written), so what is broken is removed first."""
-    if detail.startswith(MISMATCH):
+    none was ever written), so what is broken is removed first. A checkpoint that is whole
+    but cannot resume here (``problem``, what its check raised) is kept: one trained under
+    another config waits for its config.yaml, one of another version for that version."""
+    if isinstance(problem, CheckpointConfigError):
         return [f"restore the config.yaml of {folder}: the config it was trained under"]
     steps = []
     stale = [f.path for f in report.findings if f.state == "leftover"]
@@ -161,7 +167,7 @@ def _repairs(
     lacking = [p for p in outputs if report.state_of(p) != "ok"]
     tables = [f.path for f in report.findings if f.state == "broken" and f.path.parent.name == EVAL]
     if lacking and state != "ok":
-        if detail.startswith(OTHER_FORMAT):
+        if isinstance(problem, CheckpointVersionError):
             return [f"finish it with the sosrl version that wrote {folder / CHECKPOINT}"]
         if any(p.exists() for p in outputs):
             return [
@@ -220,13 +226,13 @@ def _study(study_dir: Path) -> Report:
     report = Report("study", study_dir)
     record = report.add(study_dir / STUDY_RECORD, lambda: _study_record(study_dir))
     remove: list[Path] = []
-    for folder in sorted((study_dir / "packs").glob("*")):
+    for folder in pack_dirs(study_dir):
         if _busy(folder):
             report.findings.append(Finding(folder, "busy", "a training holds it now"))
             continue
         report.add(folder / PACK_RECORD, lambda d=folder: read_pack_record(d))
         _leftovers(report, folder)
-    for cell_dir in sorted(p for p in (study_dir / "cells").glob("*") if p.is_dir()):
+    for cell_dir in cell_dirs(study_dir):
         report.add(cell_dir / CELL_VALUES, lambda d=cell_dir: load_yaml(d / CELL_VALUES, False))
         before = len(report.findings)
         if _busy(cell_dir):
@@ -249,7 +255,7 @@ def _study(study_dir: Path) -> Report:
         # and the rerun resumes the cell from its checkpoint, or trains it again (the same
         # numbers: it is seeded, and packing changes nothing).
         marks = [cell_dir / SUMMARY, cell_dir / EVAL / f"{EVAL_TABLE}.json"]
-        if any(p.name in FINAL for p in bad):
+        if any(p.name in FINAL_OUTPUTS for p in bad):
             remove += [p for p in [*bad, *marks] if p.exists() and p.name != CONFIG]
         elif bad and bad[0].parent.name == EVAL:
             remove += [p for p in bad if p.exists()]

@@ -61,6 +61,17 @@ class ArtifactError(InputError):
         super().__init__(f"{path}: {reason}")
 
 
+class CheckpointVersionError(ArtifactError):
+    """A checkpoint of another sosrl version: its format is not the one this version reads.
+    The file is whole; the version that wrote it can finish its training."""
+
+
+class CheckpointConfigError(ArtifactError):
+    """A checkpoint trained under other configs than its run directory's ``config.yaml`` (one
+    edited since): resuming it would train something else. The file is whole; restoring
+    ``config.yaml`` lets it resume."""
+
+
 class WriteError(Exception):
     """A file or folder sosrl writes could not be written: a full disk, a permission, a
     read-only file system. The file it would have replaced is intact, and no temporary file is

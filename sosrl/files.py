@@ -33,7 +33,10 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
 
     ``write`` receives a binary file open for writing. The temporary file is created in the
     target's folder (so that the final move stays on one file system) with the permissions an
-    ordinary new file gets.
+    ordinary new file gets. A write the file system refuses is the ``WriteError``, whatever
+    ``write`` does with the ``OSError``: writers that turn it into an error of their own
+    (torch's zip writer: ``RuntimeError: ... unexpected pos``; pygame's PNG writer), or go on
+    past it, fail as those that let it through do (:class:`_Refusals`).
     """
     path = Path(path)
     tmp = _temporary(path)
@@ -43,7 +46,14 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
         raise WriteError(path, err) from None
     try:
         with os.fdopen(fd, "wb") as file:
-            write(file)
+            sink = _Refusals(file)
+            try:
+                write(sink)
+            except Exception:
+                if sink.refused is None:
+                    raise
+            if sink.refused is not None:  # what the writer made of it, or went on past
+                raise sink.refused
             file.flush()
             os.fsync(file.fileno())
         os.replace(tmp, path)
@@ -96,15 +106,28 @@ def stale_temporaries(folder: Path, names: Sequence[str]) -> list[Path]:
 
 
 def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # this process writes nothing while it clears up
+    """Whether the writer of a temporary file may still be writing it."""
+    return pid != os.getpid() and process_alive(pid)  # this one writes nothing as it clears up
+
+
+def process_alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs on this host. One that has ended but is not yet reaped by
+    its parent (a zombie, ``Z`` in ``/proc/<pid>/stat``) does not; where ``/proc`` does not
+    show it (no ``/proc``, or another user's process hidden), the kernel is asked
+    (``kill(pid, 0)``: a process it refuses to signal exists)."""
+    if pid <= 0:
+        return False  # 0 and negative pids name process groups, not a process
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        try:
+            os.kill(pid, 0)
+        except (ProcessLookupError, OverflowError):  # none, or a pid no process can have
+            return False
+        except PermissionError:
+            return True
         return True
-    return True
+    return state != "Z"
 
 
 def create_new(path: str | Path, text: str) -> Path:
@@ -151,9 +174,40 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 
 def save_torch(obj: Any, path: str | Path) -> Path:
-    """``torch.save(obj)`` into ``path``, atomically; the same data gives the same bytes."""
+    """``torch.save(obj)`` into ``path``, atomically; the same data gives the same bytes. A
+    full disk is a :class:`~sosrl.errors.WriteError` (see :func:`atomic_write`), streamed to
+    the file, not first copied into memory (a checkpoint holds the replay memories)."""
     data = _canonical(obj)
     return atomic_write(path, lambda f: torch.save(data, f))
+
+
+class _Refusals:
+    """The file :func:`atomic_write` hands its writer: the file itself, but it remembers the
+    first ``OSError`` its writes and flushes raised (``refused``), for the writer may make
+    something else of it."""
+
+    def __init__(self, file: BinaryIO):
+        self._file = file
+        self.refused: OSError | None = None
+
+    def write(self, data: Any) -> int:
+        try:
+            return self._file.write(data)
+        except OSError as err:
+            if self.refused is None:
+                self.refused = err
+            raise
+
+    def flush(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as err:
+            if self.refused is None:
+                self.refused = err
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._file, name)
 
 
 def _canonical(obj: Any) -> Any:

@@ -464,6 +464,20 @@ YAML_FILES = [
         setup=[write("{cfg}", "- 1\n- 2\n")],
     ),
     C(
+        "yaml-empty-config",
+        "train {cfg} train.out_dir={runs}",
+        "{cfg}",
+        "holds nothing",
+        setup=[write("{cfg}", "")],
+    ),
+    C(
+        "yaml-config-of-comments-only",
+        "train {cfg} train.out_dir={runs}",
+        "{cfg}",
+        "holds nothing",
+        setup=[write("{cfg}", "# nothing set yet\n\n")],
+    ),
+    C(
         "yaml-top-level-scalar",
         "train {cfg} train.out_dir={runs}",
         "{cfg}",

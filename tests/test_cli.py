@@ -1,4 +1,5 @@
 import json
+import math
 
 import pytest
 from helpers import needs_compiler
@@ -79,10 +80,28 @@ def test_bench_env_rows_render_as_tables(tmp_path, capsys):
         ("box_pushing", 1),
         ("box_pushing", 3),
     ]
+    for r in data["results"]:
+        assert_env_row(r)
     capsys.readouterr()
     assert main(["bench", "--tables", str(path)]) == 0
     tables = capsys.readouterr().out
     assert "| box_pushing | 3 |" in tables and "command: `sosrl bench --quick" in tables
+
+
+def assert_env_row(r: dict) -> None:
+    """An env row of `sosrl bench --json` as the bench defines it: measured rates, finite and
+    positive, its overhead their quotient; a run is a world, a run-step an env step."""
+    rates = (r["env_steps_per_s"], r["bare_steps_per_s"])
+    assert all(math.isfinite(x) and x > 0 for x in rates), r
+    assert r["overhead"] == r["bare_steps_per_s"] / r["env_steps_per_s"], r
+    assert (r["runs"], r["run_steps_per_s"]) == (r["num_envs"], r["env_steps_per_s"]), r
+
+
+def assert_train_row(r: dict) -> None:
+    """A training row: a measured time per step, finite and positive, and run-steps/s the
+    row's runs over that time."""
+    assert math.isfinite(r["ms_per_step"]) and r["ms_per_step"] > 0, r
+    assert r["run_steps_per_s"] == pytest.approx(r["runs"] / (r["ms_per_step"] / 1e3), rel=1e-12)
 
 
 @pytest.mark.slow
@@ -115,7 +134,8 @@ def test_bench_writes_json(tmp_path, capsys):
         for field in ("name", "runs", "agents", "device", "run_steps_per_s"):
             assert field in r, (field, r)
         assert r["agents"] == (12 if r in assembly else 2), r
-        assert r["device"] == "cpu" and r["run_steps_per_s"] > 0
+        assert r["device"] == "cpu"
+        (assert_env_row if r["kind"] == "env" else assert_train_row)(r)
     envs = [(r["name"], r["num_envs"]) for r in rows if r["kind"] == "env"]
     assert envs == [
         (name, n)
@@ -129,14 +149,23 @@ def test_bench_writes_json(tmp_path, capsys):
     assert sorted((r["name"], r["runs"]) for r in assembly) == [("floor", 1), ("sosrl", 1)]
     study = {r["name"]: r["runs"] for r in box if r["name"].startswith("study")}
     assert study == {"study_packed": 5, "study_one_by_one": 5}  # five W_f cells of one run
-    assert data["packed_speedup"] > 0
+    # The top level's ratios are quotients of the rows' timings (their speed is the bench's
+    # to report, not a test's to judge).
     assert data["summary_runs"] == 2
-    assert data["speedup_vs_stock"] > 0 and 0 < data["fraction_of_floor"]
+    timed = {(r["name"], r["runs"]): r for r in box}
+    ours, stock = timed["sosrl", 2], timed["stock_torchrl", 1]
+    assert data["speedup_vs_stock"] == ours["run_steps_per_s"] / stock["run_steps_per_s"]
+    assert data["fraction_of_floor"] == timed["floor", 2]["ms_per_step"] / ours["ms_per_step"]
+    packed, one_by_one = timed["study_packed", 5], timed["study_one_by_one", 5]
+    assert data["packed_speedup"] == pytest.approx(
+        one_by_one["ms_per_step"] / packed["ms_per_step"], rel=1e-12
+    )
     (step,) = data["breakdown"]  # eager only, at the summary's R
     assert (step["name"], step["runs"], step["agents"]) == ("sosrl", 2, 2)
     assert set(step["phases_ms"]) == set(PHASES)
-    assert all(ms > 0 for ms in step["phases_ms"].values()), step["phases_ms"]
-    assert step["step_ms"] > 0 and step["floor_ms"] > 0
+    # Every phase is timed (charged some time), and the times are finite.
+    times = [*step["phases_ms"].values(), step["step_ms"], step["floor_ms"]]
+    assert all(math.isfinite(ms) and ms > 0 for ms in times), step
     assert step["outside_update_ms"] == pytest.approx(
         sum(ms for name, ms in step["phases_ms"].items() if name != "update")
     )

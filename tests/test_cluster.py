@@ -22,7 +22,15 @@ from helpers import EASY_STUDY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.files import write_text
-from sosrl.studies.lease import LEASE, Holder, Lease, read_holder
+from sosrl.studies.lease import (
+    LEASE,
+    Holder,
+    Lease,
+    LeaseClock,
+    fresh_holder,
+    is_stale,
+    read_holder,
+)
 
 pytest.importorskip("distributed")  # in the dev extra: CI always runs these
 
@@ -91,6 +99,7 @@ def run_cli(*args: str, **kwargs) -> subprocess.Popen:
     )
 
 
+@pytest.mark.slow  # a Dask cluster or a second driver process
 def test_local_clusters_without_a_dashboard_serve_http_on_loopback_at_free_ports():
     from sosrl.studies.cluster import connect
 
@@ -106,6 +115,74 @@ def test_local_clusters_without_a_dashboard_serve_http_on_loopback_at_free_ports
 
 
 # -- leases ---------------------------------------------------------------------------------
+class FakeClock(LeaseClock):
+    """A lease's clocks moved by hand, so that no lease test sleeps. A waiter's sleep moves
+    them on at once; a heartbeat's wait ends when they pass its time, and every move returns
+    once the heartbeats it made due have beaten; a heartbeat stamps the file with this time."""
+
+    def __init__(self, now: float = 1.7e9):
+        self.now = now
+        self.during_sleep: list = []
+        """What others do while a waiter sleeps (a holder elsewhere beating, say)."""
+        self.waits = 0
+        """Heartbeat waits begun."""
+        self._changed = threading.Condition()
+        self._until: dict[threading.Thread, float] = {}  # heartbeats waiting, till when
+        self._beating: set[threading.Thread] = set()  # heartbeats woken, not waiting again
+
+    def time(self) -> float:
+        return self.now
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.advance(seconds)
+        for act in self.during_sleep:
+            act()
+
+    def advance(self, seconds: float) -> None:
+        with self._changed:
+            self.now += seconds
+            self._changed.notify_all()
+            self._until_true(
+                lambda: (
+                    all(until > self.now for until in self._until.values())
+                    and not any(thread.is_alive() for thread in self._beating)
+                )
+            )
+
+    def wait(self, stop: threading.Event, seconds: float) -> bool:
+        me = threading.current_thread()
+        with self._changed:
+            self._beating.discard(me)
+            self._until[me] = self.now + seconds
+            self.waits += 1
+            self._changed.notify_all()
+            self._until_true(lambda: stop.is_set() or self.now >= self._until[me])
+            del self._until[me]
+            if not stop.is_set():
+                self._beating.add(me)
+            self._changed.notify_all()
+            return stop.is_set()
+
+    def stamp(self, path: Path) -> None:
+        ns = round(self.now * 1e9)
+        os.utime(path, ns=(ns, ns))
+
+    def heartbeats_waiting(self, waits: int) -> None:
+        """Return once ``waits`` heartbeat waits have begun (a new lease's first, say)."""
+        with self._changed:
+            self._until_true(lambda: self.waits >= waits)
+
+    def _until_true(self, done) -> None:
+        # Threads that end do not notify: look again every few ms, for at most 10 s.
+        deadline = time.monotonic() + 10
+        while not done():
+            assert time.monotonic() < deadline, "a heartbeat did not answer the clock"
+            self._changed.wait(0.005)
+
+
 def plant(folder: Path, **fields) -> Holder:
     """A lease file of someone else's in ``folder`` (another host unless told)."""
     values = {
@@ -122,82 +199,169 @@ def plant(folder: Path, **fields) -> Holder:
     return holder
 
 
+def ended_pid() -> int:
+    """The pid of a process of this host that has ended."""
+    code = "import os; print(os.getpid())"
+    return int(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True).stdout)
+
+
 def test_a_fresh_lease_is_respected_and_released_leases_are_free(tmp_path):
-    with Lease(tmp_path, stale_after=30) as first:
+    clock = FakeClock()
+    with Lease(tmp_path, stale_after=30, clock=clock) as first:
+        clock.heartbeats_waiting(1)
         assert read_holder(tmp_path).token == first.token
-        second = Lease(tmp_path, stale_after=30, poll=0.05)
+        second = Lease(tmp_path, stale_after=30, poll=2.5, clock=clock)
         assert not second.try_acquire()
-        assert not second.acquire(timeout=0.3)
-        assert read_holder(tmp_path).token == first.token
+        began = clock.now
+        assert not second.acquire(timeout=120)  # four timeouts: the holder beat all along
+        assert clock.now - began == 120 and clock.waits == 1 + 120 / 7.5
+        assert read_holder(tmp_path).token == first.token and not first.lost
     assert not (tmp_path / LEASE).exists()
-    assert second.acquire(timeout=1)
+    assert second.try_acquire()
     second.release()
-    # Another host's lease is respected for the longer of the two timeouts.
-    plant(tmp_path, stale_after=3.0)
-    assert not Lease(tmp_path, stale_after=0.2, poll=0.05).acquire(timeout=1.0)
-    assert read_holder(tmp_path).token == "theirs"
+    # A silent lease of another host's is respected for the longer of the two timeouts, the
+    # holder's (3 s) or the waiter's (3 s): taken at the first try after it.
+    for theirs, mine in ((3.0, 0.5), (0.5, 3.0)):
+        plant(tmp_path, stale_after=theirs)
+        waiter = Lease(tmp_path, stale_after=mine, poll=0.25, clock=clock)
+        began = clock.now
+        assert waiter.acquire(timeout=10)
+        assert clock.now - began == 3.25
+        waiter.release()
 
 
 def test_a_beating_lease_is_fresh_however_old_its_clock_says_it_is(tmp_path):
-    plant(tmp_path, start=time.time() - 3600)  # a holder whose clock is an hour behind
-    stop = threading.Event()
+    clock = FakeClock()
+    path = tmp_path / LEASE
+    hour_behind = round((clock.now - 3600) * 1e9)
+    plant(tmp_path, start=clock.now - 3600)  # a holder whose clock is an hour behind
 
-    def beat():  # what the holder's heartbeat does
-        while not stop.wait(0.05):
-            os.utime(tmp_path / LEASE)
+    def beat():  # the holder's heartbeat, stamped by its own clock, an hour behind
+        nonlocal hour_behind
+        hour_behind += 50_000_000
+        os.utime(path, ns=(hour_behind, hour_behind))
 
-    beating = threading.Thread(target=beat)
-    beating.start()
-    try:
-        assert not Lease(tmp_path, stale_after=0.3, poll=0.05).acquire(timeout=1.0)
-    finally:
-        stop.set()
-        beating.join()
+    clock.during_sleep.append(beat)
+    assert not Lease(tmp_path, stale_after=0.3, poll=0.125, clock=clock).acquire(timeout=6)
     assert read_holder(tmp_path).token == "theirs"
+    # The same file, silent, is taken over after the timeout.
+    clock.during_sleep.clear()
+    lease = Lease(tmp_path, stale_after=0.3, poll=0.125, clock=clock)
+    assert lease.acquire(timeout=6)
+    lease.release()
 
 
 def test_a_stale_lease_is_taken_over(tmp_path):
+    clock = FakeClock()
     # This host, a process that has ended: stale at once.
-    code = "import os; print(os.getpid())"
-    ended = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
-    plant(tmp_path, host=socket.gethostname(), pid=int(ended.stdout), stale_after=3600)
-    lease = Lease(tmp_path, stale_after=3600)
+    plant(tmp_path, host=socket.gethostname(), pid=ended_pid(), stale_after=3600)
+    lease = Lease(tmp_path, stale_after=3600, clock=clock)
     assert lease.try_acquire()
     assert read_holder(tmp_path).token == lease.token
     lease.release()
-    # Another host whose lease has not changed for the timeout, by the waiter's clock.
-    plant(tmp_path, start=time.time() + 3600)  # a clock an hour ahead does not matter
-    lease = Lease(tmp_path, stale_after=0.5, poll=0.05)
-    began = time.monotonic()
+    # Another host whose lease has not changed for the timeout, by the waiter's clock: taken
+    # at the first try after 0.5 s, however far ahead the holder's clock was.
+    plant(tmp_path, start=clock.now + 3600)
+    lease = Lease(tmp_path, stale_after=0.5, poll=0.25, clock=clock)
+    began = clock.now
     assert lease.acquire(timeout=5)
-    assert time.monotonic() - began >= 0.5
+    assert clock.now - began == 0.75
     assert read_holder(tmp_path).token == lease.token
     lease.release()
     # A lease file cut short by a crash goes stale like a silent one.
     (tmp_path / LEASE).write_text("host: vm\npid: 1")
-    lease = Lease(tmp_path, stale_after=0.3, poll=0.05)
+    lease = Lease(tmp_path, stale_after=0.5, poll=0.25, clock=clock)
+    began = clock.now
     assert lease.acquire(timeout=5)
+    assert clock.now - began == 0.75 and read_holder(tmp_path).token == lease.token
     lease.release()
-    # Of several waiters on one stale lease, exactly one takes it over.
-    plant(tmp_path, host=socket.gethostname(), pid=int(ended.stdout))
-    waiters = [Lease(tmp_path, stale_after=60) for _ in range(8)]
-    taken = [w.try_acquire() for w in waiters]
-    assert sum(taken) == 1 and read_holder(tmp_path).token == waiters[taken.index(True)].token
-    for w in waiters:
-        w.release()
+
+
+def tries_at_once(waiters: list[Lease]) -> list[bool | None]:
+    """Each waiter's ``try_acquire()``, all started together: threads released by a barrier."""
+    start = threading.Barrier(len(waiters), timeout=30)
+    taken: list[bool | None] = [None] * len(waiters)
+
+    def attempt(i: int) -> None:
+        start.wait()
+        taken[i] = waiters[i].try_acquire()
+
+    threads = [threading.Thread(target=attempt, args=(i,)) for i in range(len(waiters))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return taken
+
+
+def test_of_several_waiters_on_one_stale_lease_exactly_one_takes_it_over(tmp_path):
+    # Eight waiters at once on the lease of a process that has ended, in rounds: each round,
+    # one takes it over and holds it, and the other seven find it fresh. (A waiter that judged
+    # a holder read apart from the file it then replaced made two holders in about one round
+    # in 30 here: 40 rounds show such a race most times.)
+    dead = ended_pid()
+    for round_ in range(40):
+        folder = tmp_path / str(round_)
+        folder.mkdir()
+        plant(folder, host=socket.gethostname(), pid=dead)
+        waiters = [Lease(folder, stale_after=60) for _ in range(8)]
+        taken = tries_at_once(waiters)
+        try:
+            assert taken.count(True) == 1 and taken.count(False) == 7, (round_, taken)
+            winner = waiters[taken.index(True)]
+            assert read_holder(folder).token == winner.token and not winner.lost
+            assert not (folder / f"{LEASE}.takeover").exists()
+        finally:
+            for w in waiters:
+                w.release()
 
 
 def test_a_held_lease_beats_and_gives_way_when_taken_over(tmp_path):
-    lease = Lease(tmp_path, stale_after=0.4)
+    clock = FakeClock()
+    lease = Lease(tmp_path, stale_after=1.0, clock=clock)
     assert lease.try_acquire()
+    clock.heartbeats_waiting(1)
     first = (tmp_path / LEASE).stat().st_mtime_ns
-    time.sleep(0.35)
-    assert (tmp_path / LEASE).stat().st_mtime_ns > first  # the heartbeat touched it
+    clock.advance(0.125)
+    assert (tmp_path / LEASE).stat().st_mtime_ns == first  # no beat before a quarter timeout
+    clock.advance(0.125)
+    assert (tmp_path / LEASE).stat().st_mtime_ns == round(clock.now * 1e9)  # it beat
     plant(tmp_path)  # taken over by another (as if this one had been judged stale)
-    time.sleep(0.3)
-    assert lease.lost
+    theirs = (tmp_path / LEASE).stat().st_mtime_ns
+    assert not lease.lost
+    clock.advance(0.25)  # the next beat finds the lease another's
+    assert lease.lost and clock.waits == 2
+    assert (tmp_path / LEASE).stat().st_mtime_ns == theirs  # and leaves it untouched
     lease.release()  # leaves the new holder's lease alone
     assert read_holder(tmp_path).token == "theirs"
+
+
+def test_a_glance_at_a_lease_judges_it_as_a_waiter_does(tmp_path):
+    # What `--status` shows as running: a lease fresh by the one judgement, its silence being
+    # the heartbeat's age by this host's clock.
+    clock = FakeClock()
+    path = tmp_path / LEASE
+    assert fresh_holder(tmp_path, 1.0, clock) is None  # no lease
+    plant(tmp_path, stale_after=3.0)
+    clock.stamp(path)
+    for age, fresh in ((0.5, True), (2.5, True), (3.5, False)):  # the longer timeout: 3 s
+        clock.now = path.stat().st_mtime + age
+        assert (fresh_holder(tmp_path, 1.0, clock) is not None) is fresh, age
+        assert is_stale(read_holder(tmp_path), age, 1.0) is not fresh
+    clock.stamp(path)
+    assert fresh_holder(tmp_path, 5.0, clock).token == "theirs"
+    clock.now += 4.0
+    assert fresh_holder(tmp_path, 5.0, clock) is not None  # the judge's timeout is longer
+    # This host: a process that has ended is stale at once; a living one that has gone
+    # silent, after the timeout (as a waiter takes it over).
+    plant(tmp_path, host=socket.gethostname(), pid=ended_pid(), stale_after=3600)
+    clock.stamp(path)
+    assert fresh_holder(tmp_path, 3600, clock) is None
+    alive = plant(tmp_path, host=socket.gethostname(), pid=os.getpid(), stale_after=1.0)
+    clock.stamp(path)
+    assert fresh_holder(tmp_path, 1.0, clock) == alive
+    clock.now += 1.5
+    assert fresh_holder(tmp_path, 1.0, clock) is None
 
 
 def test_a_lease_timeout_must_be_finite_and_positive(tmp_path):
@@ -207,6 +371,7 @@ def test_a_lease_timeout_must_be_finite_and_positive(tmp_path):
 
 
 # -- the study on a cluster -----------------------------------------------------------------
+@pytest.mark.slow  # a Dask cluster or a second driver process
 def test_a_study_on_a_local_cluster_gives_what_it_gives_without(alone, tmp_path, capsys):
     path = write_study(tmp_path)
     assert main(["study", path, "--out", str(tmp_path), "--cluster", "local:2"]) == 0
@@ -246,7 +411,11 @@ def test_status_shows_running_done_and_new_cells_and_writes_nothing(alone, tmp_p
     assert not running.exists()  # --status writes nothing
 
 
-@pytest.mark.parametrize("cluster", [[], ["--cluster", "local:2"]], ids=["alone", "local:2"])
+@pytest.mark.parametrize(
+    "cluster",
+    [[], pytest.param(["--cluster", "local:2"], marks=pytest.mark.slow)],
+    ids=["alone", "local:2"],
+)
 def test_a_failed_cell_is_reported_and_the_others_go_on(alone, tmp_path, capsys, cluster):
     cells = tmp_path / "cl-quick" / "cells"
     broken = cells / "n_agents=3"  # its training fails where it runs: a checkpoint gone bad
@@ -269,6 +438,7 @@ def test_a_failed_cell_is_reported_and_the_others_go_on(alone, tmp_path, capsys,
     assert_same_cells(alone, tmp_path / "cl-quick")
 
 
+@pytest.mark.slow  # a Dask cluster or a second driver process
 def test_two_drivers_on_one_study_train_every_cell_once(alone, tmp_path):
     path = write_study(tmp_path)
     # One on a local cluster, one without: the leases are the same either way.
@@ -287,6 +457,7 @@ def test_two_drivers_on_one_study_train_every_cell_once(alone, tmp_path):
     assert_same_cells(alone, tmp_path / "cl-quick")
 
 
+@pytest.mark.slow  # a Dask cluster or a second driver process
 def test_a_killed_workers_cell_resumes_from_its_checkpoint(alone, tmp_path):
     path = write_study(tmp_path, **{"train.checkpoint_every": 100})
     study_dir = tmp_path / "cl-quick"
@@ -313,6 +484,7 @@ def test_a_killed_workers_cell_resumes_from_its_checkpoint(alone, tmp_path):
         )
 
 
+@pytest.mark.slow  # a Dask cluster or a second driver process
 def test_the_probe_refuses_a_study_directory_the_workers_cannot_see(tmp_path, capsys):
     """A worker in a mount namespace of its own, where the study's folder is an empty tmpfs:
     the same path, another folder (a node-local /tmp on a cluster)."""

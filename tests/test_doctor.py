@@ -10,8 +10,10 @@ import pytest
 import yaml
 from helpers import EASY_LAYOUT, EASY_STUDY_LAYOUT
 
+import sosrl.doctor
 import sosrl.rundir.training
 from sosrl.cli import main
+from sosrl.errors import ArtifactError, CheckpointConfigError, CheckpointVersionError
 from sosrl.rundir.layout import training_lock
 
 TINY = [*EASY_LAYOUT, "train.runs=2", "train.episodes=6", "train.checkpoint_every=50"]
@@ -229,6 +231,36 @@ def test_doctor_keeps_a_checkpoint_of_another_version_and_names_a_busy_directory
     with training_lock(run):
         status, lines, steps = doctor(run, capsys)
     assert status == 1 and "busy" in lines[1] and not steps
+
+
+@pytest.mark.parametrize(
+    "error, finished_repairs, unfinished_repair",
+    [
+        # trained under another config: kept, finished or not, until config.yaml is restored
+        (CheckpointConfigError, ["restore the config.yaml of {run}"], "restore the config.yaml"),
+        # another version's: not needed by a finished run; that version finishes an unfinished one
+        (CheckpointVersionError, [], "finish it with the sosrl version that wrote"),
+        # any other refusal is a broken checkpoint, whatever its message says: the messages
+        # of the two above, given to a plain ArtifactError, change nothing
+        (ArtifactError, [], "none: its outputs come from"),
+    ],
+)
+def test_the_doctors_repair_of_a_checkpoint_follows_the_type_of_its_error(
+    run, monkeypatch, error, finished_repairs, unfinished_repair
+):
+    def refused(path, configs):
+        message = "was trained under another config; checkpoint format sosrl.checkpoint/4"
+        raise error(path, message if error is ArtifactError else "why, in no particular words")
+
+    monkeypatch.setattr(sosrl.doctor, "check_belongs", refused)
+    report = sosrl.doctor.examine(run)
+    prefixes = [p.format(run=run) for p in finished_repairs]
+    assert len(report.repairs) == len(prefixes), report.repairs
+    assert all(r.startswith(p) for r, p in zip(report.repairs, prefixes, strict=True))
+    assert report.healthy == (error is CheckpointVersionError)
+    (run / "summary.json").unlink()
+    (repair_step,) = sosrl.doctor.examine(run).repairs
+    assert repair_step.startswith(unfinished_repair), repair_step
 
 
 def test_logging_and_saving_keys_may_change_before_a_resume(run, finished):

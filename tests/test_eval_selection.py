@@ -21,18 +21,17 @@ from sosrl.cli import main
 from sosrl.config import ConfigError, from_dict, load_yaml, to_dict
 from sosrl.envs import Outcome
 from sosrl.envs.registry import make_env
-from sosrl.evaluation import draw_teams, play
-from sosrl.evaluation.transfer import TransferResult, best_runs, network_sets, transfer_test
-from sosrl.experiment import load_config
+from sosrl.experiment import episode_env, load_config
 from sosrl.files import write_json
 from sosrl.modules import BatchedDuelingQNet, save_networks
+from sosrl.rollouts import draw_teams, play
+from sosrl.rollouts.protocol import greedy_test_of, transfer_env
+from sosrl.rollouts.transfer import TransferResult, best_runs, network_sets, transfer_test
 from sosrl.rundir import EvalConfig, evaluate_run
-from sosrl.rundir.evaluate import transfer_env
 from sosrl.rundir.read import read_run
-from sosrl.studies.config import STUDY_RECORD, StudyConfig, load_study
+from sosrl.studies.config import StudyConfig, load_study
+from sosrl.studies.layout import STUDY_RECORD
 from sosrl.studies.runner import planned
-from sosrl.trainers.config import episode_env
-from sosrl.trainers.hooks import greedy_test_of
 
 PUSH_BACK, PUSH_FRONT = 5, 2
 """Region 6 pushes +x (towards the goal line), region 3 pushes −x (SPEC §2 push table)."""

@@ -9,11 +9,11 @@ from helpers import EASY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.envs import BoxPushingEnv, Outcome
-from sosrl.evaluation import draw_teams, play
-from sosrl.evaluation.play import EpisodeResult, noisy_actions
-from sosrl.evaluation.transfer import TransferResult, network_sets, transfer_test
 from sosrl.experiment import load_config
 from sosrl.modules import BatchedDuelingQNet
+from sosrl.rollouts import draw_teams, play
+from sosrl.rollouts.episode import EpisodeResult, noisy_actions
+from sosrl.rollouts.transfer import TransferResult, network_sets, transfer_test
 from sosrl.rundir import greedy_row
 
 
@@ -101,7 +101,7 @@ def test_greedy_and_noisy_play_are_deterministic():
 
 
 def test_transfer_batches_respect_the_memory_cap(monkeypatch):
-    import sosrl.evaluation.transfer as transfer
+    import sosrl.rollouts.transfer as transfer
 
     net = BatchedDuelingQNet(4, 3, 9, (16,), seeds=range(4))
     per_network = 9 * 16 + 16 + 16 * 7 + 7
@@ -117,7 +117,7 @@ def test_transfer_batches_respect_the_memory_cap(monkeypatch):
 
 
 def test_hooks_test_copies_and_leave_the_training_networks_alone():
-    from sosrl.trainers.hooks import cpu_copy
+    from sosrl.rollouts.protocol import cpu_copy
 
     net = BatchedDuelingQNet(2, 2, 9, (16,), dtype=torch.float64)
     copy = cpu_copy(net)

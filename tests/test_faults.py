@@ -262,7 +262,13 @@ def test_a_kill_between_the_final_outputs_is_completed_by_resume(tmp_path, refer
 
 
 # -- a full disk ------------------------------------------------------------------------------
-def test_a_full_disk_during_a_checkpoint_fails_in_one_line_and_keeps_the_last_one(tmp_path):
+BIG = ["train.hidden=[512,512]"]
+"""Networks whose checkpoint is about 20 MB: more than a small file system holds."""
+
+
+def small_disk(tmp_path: Path) -> Path:
+    """The folder a test mounts a small tmpfs on, in a mount namespace of its own (``unshare
+    -rm``); the test is skipped where the machine allows none."""
     if shutil.which("unshare") is None:
         pytest.skip("needs unshare(1) for a small file system of its own")
     disk = tmp_path / "disk"
@@ -273,6 +279,20 @@ def test_a_full_disk_during_a_checkpoint_fails_in_one_line_and_keeps_the_last_on
     )
     if trial.returncode != 0:
         pytest.skip(f"no mount namespaces here: {trial.stderr.decode().strip()}")
+    return disk
+
+
+def assert_one_line_write_error(code: int, stderr: str, path: Path) -> None:
+    """Status 1 and, last, the one line of :class:`~sosrl.errors.WriteError` for ``path``."""
+    assert "Traceback" not in stderr, stderr
+    assert code == 1, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last == f"sosrl train: error: {path}: cannot write it: No space left on device", stderr
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_full_disk_during_a_checkpoint_fails_in_one_line_and_keeps_the_last_one(tmp_path):
+    disk = small_disk(tmp_path)
     seen = tmp_path / "seen"  # outside the tmpfs: what the namespace leaves behind
     seen.mkdir()
     driver = write_driver(tmp_path)
@@ -305,6 +325,58 @@ def test_a_full_disk_during_a_checkpoint_fails_in_one_line_and_keeps_the_last_on
     assert code == 1, stderr
     assert lines[-1].startswith("sosrl train: error:"), stderr
     assert "checkpoint.pt" in lines[-1] or "No space left on device" in lines[-1], stderr
+
+
+def in_namespace(script: str, seen: Path) -> tuple[int, str]:
+    """Run ``script`` in a mount namespace of its own; the exit status and stderr it left in
+    ``seen`` (``rc``, ``stderr``)."""
+    subprocess.run(["unshare", "-rm", "sh", "-c", script], env=child_env(), timeout=300, check=True)
+    return int((seen / "rc").read_text()), (seen / "stderr").read_text()
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_new_training_whose_first_checkpoint_does_not_fit_fails_in_one_line(tmp_path):
+    disk = small_disk(tmp_path)
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    argv = shlex.join(train_argv(disk / "runs", "big", *BIG))
+    script = (
+        f"mount -t tmpfs -o size=4m none {disk} && "
+        f"{sys.executable} -m sosrl {argv} 2> {seen}/stderr; "
+        f"echo $? > {seen}/rc; ls -A {disk}/runs > {seen}/left"
+    )
+    code, stderr = in_namespace(script, seen)
+    assert_one_line_write_error(code, stderr, disk / "runs" / "big" / "checkpoint.pt")
+    # Nothing to resume, so nothing is left (no temporary file either): the same command
+    # runs again once there is room.
+    assert (seen / "left").read_text() == "", stderr
+    assert f"stopped before its first checkpoint: {disk / 'runs' / 'big'} removed" in stderr
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_resume_whose_next_checkpoint_does_not_fit_fails_in_one_line_and_keeps_it(tmp_path):
+    disk = small_disk(tmp_path)
+    stopped = run_with_fault(
+        tmp_path, train_argv(tmp_path, "stopped", *BIG), file="checkpoint.pt", at="2", mode="before"
+    )
+    assert stopped.returncode == -signal.SIGKILL, stopped.stderr  # killed after the first one
+    before = (tmp_path / "stopped" / "checkpoint.pt").read_bytes()
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    # Room for the run directory and its checkpoint, not for the next checkpoint beside it.
+    size = len(before) * 3 // 2 // 1024
+    script = (
+        f"mount -t tmpfs -o size={size}k none {disk} && cp -a {tmp_path / 'stopped'} {disk}/run && "
+        f"{sys.executable} -m sosrl train --resume {disk}/run --no-progress 2> {seen}/stderr; "
+        f"echo $? > {seen}/rc; cp -a {disk}/run {seen}/run"
+    )
+    code, stderr = in_namespace(script, seen)
+    assert_one_line_write_error(code, stderr, disk / "run" / "checkpoint.pt")
+    run = seen / "run"
+    assert (run / "checkpoint.pt").read_bytes() == before  # the previous one, whole
+    assert read_checkpoint(run / "checkpoint.pt")["env_steps"] == 25
+    assert not temp_files(run), temp_files(run)
+    assert not (run / "summary.json").exists()
 
 
 # -- the same training, the same checkpoint ---------------------------------------------------

@@ -190,3 +190,64 @@ def test_the_checks_see_inner_imports_and_circles():
     assert circles(import_graph(sources, {"p"})) == [["p", "p.a", "p.b"]]
     inner = "def f():\n    from .a import x\n    from . import b\n"
     assert inner_imports_refused(inner, modules, "p") == [("p.a", 2), ("p.b", 3)]
+
+
+DEVELOPMENT = Path(__file__).resolve().parent.parent / "docs" / "development.md"
+
+
+def layer_units(sources: dict[str, str]) -> set[str]:
+    """The units the layers order: the first name below ``sosrl`` (a package or a top-level
+    module); the package's own ``__init__`` is ``sosrl``."""
+    return {name.split(".")[1] if "." in name else name for name in sources}
+
+
+def stated_layers(text: str) -> list[set[str]]:
+    """The layers ``docs/development.md`` states, from the bottom: the ```` ```text ```` block
+    after its ``### Layers`` heading lists them top first, one layer a line, units separated by
+    commas (``cli`` on the first line, ``errors`` on the last)."""
+    block = text.split("### Layers", 1)[1].split("```text\n", 1)[1].split("```", 1)[0]
+    lines = [line.split("#")[0].strip() for line in block.splitlines()]
+    return [{u.strip() for u in line.split(",")} for line in reversed(lines) if line]
+
+
+def layer_violations(graph: dict[str, set[str]], layers: list[set[str]]) -> list[str]:
+    """Every import of a unit in the same layer or a higher one than the importer's, as
+    ``'a.b -> c.d'`` (module to module; imports within a unit are free)."""
+
+    def unit(name: str) -> str:
+        return name.split(".")[1] if "." in name else name
+
+    level = {u: i for i, layer in enumerate(layers) for u in layer}
+    found = []
+    for importer, targets in sorted(graph.items()):
+        for target in sorted(targets):
+            a, b = unit(importer), unit(target)
+            if a != b and level[b] >= level[a]:
+                found.append(f"{importer} -> {target}")
+    return found
+
+
+def test_every_package_imports_only_the_layers_below_it_as_the_development_guide_states():
+    sources = package_sources()
+    layers = stated_layers(DEVELOPMENT.read_text())
+    listed = [u for layer in layers for u in layer]
+    assert len(listed) == len(set(listed)), "a unit is listed in two layers"
+    assert set(listed) == layer_units(sources), "the guide's layers list every unit, no other"
+    assert layer_violations(import_graph(sources, packages()), layers) == []
+
+
+def test_the_layer_check_sees_an_import_upwards_or_sideways():
+    text = "### Layers\n\n```text\ncli\nstudies, bench   # side by side\nerrors\n```\n"
+    layers = stated_layers(text)
+    assert layers == [{"errors"}, {"studies", "bench"}, {"cli"}]
+    graph = {
+        "sosrl.cli.main": {"sosrl.studies.runner", "sosrl.cli.common"},
+        "sosrl.studies.runner": {"sosrl.errors", "sosrl.bench.envs"},  # sideways
+        "sosrl.errors": {"sosrl.cli.main"},  # upwards
+        "sosrl.bench.envs": set(),
+        "sosrl.cli.common": set(),
+    }
+    assert layer_violations(graph, layers) == [
+        "sosrl.errors -> sosrl.cli.main",
+        "sosrl.studies.runner -> sosrl.bench.envs",
+    ]

@@ -14,13 +14,12 @@ from helpers import EASY_LAYOUT
 from sosrl.config import ConfigError
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import Outcome
-from sosrl.experiment import load_config
+from sosrl.experiment import ExperimentConfig, load_config
 from sosrl.modules import BatchedDuelingQNet, q_net_for_env
 from sosrl.modules.dueling import TF1_BIAS, TF1_WEIGHT_STD
+from sosrl.rollouts.protocol import greedy_test_of
 from sosrl.streams import run_seeds
 from sosrl.trainers.checkpoint import check_belongs, save_checkpoint
-from sosrl.trainers.config import ExperimentConfig
-from sosrl.trainers.hooks import greedy_test_of
 from sosrl.trainers.iql import iteration, train, train_pack
 from sosrl.trainers.learner import Learner, build_learner, snapshot
 from sosrl.trainers.pack import Pack, difference

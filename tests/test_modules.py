@@ -156,8 +156,8 @@ def test_exploration_anneals_and_explores():
 def test_target_weights_swapped_in_by_the_loss_are_not_differentiated():
     # DQNLoss evaluates its target by swapping plain tensors into the module (to_module); no
     # graph may be built through them, or every update would also differentiate the target.
+    from sosrl.experiment import TrainConfig
     from sosrl.trainers.components import make_loss, make_target_updater
-    from sosrl.trainers.config import TrainConfig
 
     env = BoxPushingEnv(3, 2, seed=0)
     net = q_net_for_env(env, (16, 8))
@@ -171,8 +171,8 @@ def test_target_weights_swapped_in_by_the_loss_are_not_differentiated():
 
 
 def test_double_dqn_loss_runs():
+    from sosrl.experiment import TrainConfig
     from sosrl.trainers.components import make_loss
-    from sosrl.trainers.config import TrainConfig
 
     env = BoxPushingEnv(2, 2, seed=0)
     net = q_net_for_env(env, (16,))

@@ -8,9 +8,9 @@ from helpers import EASY_LAYOUT
 from PIL import Image, ImageSequence
 
 from sosrl.cli import main
-from sosrl.evaluation.recording import record
 from sosrl.experiment import load_config
 from sosrl.rundir.read import read_run
+from sosrl.viewing.recording import record
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_an_unwritable_or_existing_out_is_refused_before_playing(trained, tmp_pa
 def test_the_window_runs_headless_and_follows_its_keys(trained, monkeypatch):
     import pygame
 
-    from sosrl.evaluation.window import play_window
+    from sosrl.viewing.window import play_window
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     cfg, networks, _ = read_run(trained)
@@ -133,14 +133,14 @@ def test_without_a_display_or_out_the_episodes_go_into_the_run_directory(trained
 
 def test_the_best_runs_greedy_episode_goes_to_tensorboard_as_a_video(tmp_path, monkeypatch):
     import sosrl.rundir.outputs as outputs
-    from sosrl.evaluation import recording
     from sosrl.trainers import train
+    from sosrl.viewing import video as tb_video
 
     cfg = load_config("box_pushing", [*EASY_LAYOUT, "train.runs=2", "train.episodes=4"])
     result = train(cfg)
     best = int((100.0 * result.greedy.success.float()).argmax())  # the trajectory's run
     assert outputs.best_run(result, cfg) == best
-    video = recording.greedy_video(cfg, result.networks, best)
+    video = tb_video.greedy_video(cfg, result.networks, best)
     assert video.dtype == np.uint8 and video.shape[0] == 1 and video.shape[2:] == (3, 240, 300)
     assert video.shape[1] == int(result.greedy.length[best]) + 1  # the start and every step
 
@@ -152,7 +152,7 @@ def test_the_best_runs_greedy_episode_goes_to_tensorboard_as_a_video(tmp_path, m
             return lambda *args, **kwargs: self.calls.setdefault(name, (args, kwargs))
 
     for installed in (False, True):
-        monkeypatch.setattr(recording, "video_writer_installed", lambda i=installed: i)
+        monkeypatch.setattr(tb_video, "video_writer_installed", lambda i=installed: i)
         logger, run_dir = Logger(), tmp_path / f"run{installed}"
         run_dir.mkdir()
         outputs.write_outputs(result, cfg, run_dir, logger)
@@ -204,9 +204,9 @@ def test_eval_video_films_every_evaluation_hook_into_tensorboard_without_changin
 def test_eval_video_without_hooks_or_moviepy_is_refused_before_training(
     tmp_path, capsys, monkeypatch, extra, message
 ):
-    from sosrl.evaluation import recording
+    from sosrl.viewing import video
 
-    monkeypatch.setattr(recording, "video_writer_installed", lambda: False)
+    monkeypatch.setattr(video, "video_writer_installed", lambda: False)
     argv = ["train", *EASY_LAYOUT, "train.eval_video=true", *extra, f"train.out_dir={tmp_path}"]
     assert main(argv) == 2
     err = capsys.readouterr().err

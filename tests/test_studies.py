@@ -444,4 +444,8 @@ def test_the_authors_study_presets_plan():
             section, field = key.split(".")
             assert getattr(getattr(cfg, section), field) != getattr(getattr(full, section), field)
     medium = {c.id.split(",")[0] for c in plan(ablation, "medium", [])}
-    assert len(medium) == 11 and medium < {f"variant={v}" for v in ablation.variants}
+    assert len(medium) == 12 and medium < {f"variant={v}" for v in ablation.variants}
+    # Every difference reverted at once is the paper's text itself (box_pushing), at the budget
+    # of the scale, so the ablation's table holds both ends.
+    text = load_config("box_pushing", ["n_agents=3", "train.episodes=8000"])
+    assert cells["variant=text,n_agents=3"] == text

@@ -13,7 +13,6 @@ from helpers import EASY_STUDY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
-from sosrl.evaluation import recording
 from sosrl.experiment import load_config
 from sosrl.rundir.layout import PACK_RECORD, read_pack_record
 from sosrl.studies.ablation import ablation_rows, markdown
@@ -21,6 +20,7 @@ from sosrl.studies.cells import CellData
 from sosrl.studies.config import load_study, plan
 from sosrl.studies.figures import score_against
 from sosrl.studies.units import plan_trainings
+from sosrl.viewing import video
 
 COMMON = {**EASY_STUDY_LAYOUT, "train.eps_steps": 300, "train.runs": 2, "train.episodes": 8}
 """Every cell: the easy layout, 2 runs of 8 episodes."""
@@ -226,7 +226,7 @@ def ablation_study(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ablation")
     path = write(tmp, ABLATION)
     with pytest.MonkeyPatch.context() as patch:  # no TensorBoard videos: a third of the time
-        patch.setattr(recording, "video_writer_installed", lambda: False)
+        patch.setattr(video, "video_writer_installed", lambda: False)
         assert main(["study", path, "--out", str(tmp / "out"), "--no-progress"]) == 0
     return path, tmp / "out" / "abl-quick"
 

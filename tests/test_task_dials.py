@@ -14,8 +14,7 @@ from sosrl.envs.box_pushing.dynamics import BoxPushingParams, step_motion
 from sosrl.envs.box_pushing.layouts import LAYOUTS, ROUTES
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import Outcome
-from sosrl.experiment import build, load_config, resolved
-from sosrl.trainers.config import episode_env, in_env_steps
+from sosrl.experiment import build, episode_env, in_env_steps, load_config, resolved
 from sosrl.trainers.learner import build_learner
 
 LEFT, RIGHT = 2, 5  # pushes along -x and +x of the box frame, no turn (SPEC §2 table)

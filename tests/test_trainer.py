@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from sosrl.config import ConfigError
 from sosrl.envs import BoxPushingEnv
-from sosrl.experiment import load_config
+from sosrl.experiment import TrainConfig, load_config
 from sosrl.modules import exploration, load_networks, q_actor, q_net_for_env
 from sosrl.streams import run_seeds
 from sosrl.trainers.components import (
@@ -19,7 +19,6 @@ from sosrl.trainers.components import (
     make_target_updater,
     make_update,
 )
-from sosrl.trainers.config import TrainConfig
 from sosrl.trainers.iql import train
 from sosrl.trainers.replay import transition_width
 
@@ -201,6 +200,24 @@ def test_load_networks_rejects_foreign_files(tmp_path):
         load_networks(bad)
 
 
+def backdate_event_files(folder, seconds=10):
+    """Move the TensorBoard event files under ``folder`` ``seconds`` back by the second their
+    names record (``events.out.tfevents.<second>.<host>.<pid>.<n>``). TensorBoard reads a run's
+    files in name order, the second first: a resumed writer's file then comes after the killed
+    writer's, as it does where the resume starts a second or more after the kill."""
+    import re
+    from pathlib import Path
+
+    files = sorted(Path(folder).rglob("events.out.tfevents.*"))
+    assert files, f"no event files under {folder}"
+    for path in files:
+        named = re.fullmatch(r"events\.out\.tfevents\.(\d+)\.(.+)", path.name)
+        assert named, path.name
+        path.rename(
+            path.with_name(f"events.out.tfevents.{int(named[1]) - seconds:010d}.{named[2]}")
+        )
+
+
 @pytest.mark.slow
 def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     import os
@@ -241,8 +258,9 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     total = json.loads((tmp_path / "whole" / "summary.json").read_text())["env_steps"]
     assert 0 < at < total
 
-    # TensorBoard orders event files by the second their name records: resume in a later one.
-    time.sleep(1.1)
+    # TensorBoard orders event files by the second their name records: the killed run's
+    # files are made a few seconds older, as after any real pause, so the resume's come later.
+    backdate_event_files(killed / "tb")
     assert main(["train", "--resume", str(killed), "--no-progress"]) == 0
     whole = np.load(tmp_path / "whole" / "episodes.npz")
     resumed = np.load(killed / "episodes.npz")
@@ -272,8 +290,6 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
 
 
 def test_a_resumed_runs_tensorboard_drops_what_was_logged_after_its_checkpoint(tmp_path):
-    import time
-
     from tensorboard.backend.event_processing.plugin_event_multiplexer import EventMultiplexer
     from torch.utils.tensorboard import SummaryWriter
 
@@ -284,8 +300,8 @@ def test_a_resumed_runs_tensorboard_drops_what_was_logged_after_its_checkpoint(t
     torch.save({**dict.fromkeys(KEYS, 0), "format": FORMAT, "env_steps": 25}, checkpoint)
     # The killed run logged steps 10-30 past its checkpoint at 25; the resumed one logs 30-40.
     for steps, resume in (((10, 20, 30), False), ((30, 40), True)):
-        if resume:
-            time.sleep(1.1)  # event files are ordered by the second in their names
+        if resume:  # event files are read in the order of the second in their names
+            backdate_event_files(tmp_path / "tb")  # the killed run's: a few seconds before
         purge = tensorboard_start(checkpoint, resume)
         with SummaryWriter(str(tmp_path / "tb"), purge_step=purge) as writer:
             for step in steps:

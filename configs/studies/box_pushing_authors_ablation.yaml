@@ -20,6 +20,24 @@ variants:
   target_in_env_steps: {train.target_update_unit: env}  # every 200 env steps, not updates
   text_test_cap: {train.greedy_max_steps: 0}      # the greedy test as long as an episode (501)
   push_mean: {env.push_scaling: mean}             # not a reversion: a bigger team no faster
+  text:                            # every difference reverted at once: box_pushing, the
+    env.layout: default            # paper's text (its 500-step episodes and 16,000-episode
+    env.box_size: [225, 90]        # budget aside: the scales set the budget in env steps)
+    env.weights: [0.6, 0.1, 0.1, 0.2]
+    env.distance_scale: 2.5
+    env.rotation_reward: goal_angle
+    env.goal_test: outline
+    env.collision_test: path
+    env.sensor_obstacles: extent
+    env.sensor_heading: 0
+    env.goal_bearing: box_to_goal
+    env.goal_and_collision: collision
+    env.max_steps: 500
+    train.learning_starts: 0
+    train.learn_every: 1
+    train.target_update_unit: env
+    train.init: torch
+    train.greedy_max_steps: 0
   # Smaller differences, in the paper scale only:
   text_sensor:                     # any point of the disc, from the box's length axis
     env.sensor_obstacles: extent
@@ -30,7 +48,7 @@ variants:
   torch_init: {train.init: torch}
 grid:
   variant: [full, text_weights, text_box, text_layout, text_goal_test, text_collision_test,
-            learn_every_step, no_warmup, target_in_env_steps, text_test_cap, push_mean,
+            learn_every_step, no_warmup, target_in_env_steps, text_test_cap, push_mean, text,
             text_sensor, text_rotation_reward, text_tie, torch_init]
   n_agents: [1, 3, 5, 10]
 eval:                              # the greedy score is the table's; a short noise test beside
@@ -55,10 +73,10 @@ scales:
       sets: 4
       episodes: 10
       max_steps: 201
-  medium:           # ten differences, 48 runs a cell (a SEM of at most about 7 points),
-    grid:           # 30,000 env steps a run: half the team-size study's, for 36 trainings
+  medium:           # ten differences and the text, 48 runs a cell (a SEM of at most about 7
+    grid:           # points), 30,000 env steps a run: half the team-size study's, 40 trainings
       variant: [full, text_weights, text_box, text_layout, text_goal_test, text_collision_test,
-                learn_every_step, no_warmup, target_in_env_steps, text_test_cap, push_mean]
+                learn_every_step, no_warmup, target_in_env_steps, text_test_cap, push_mean, text]
     overrides:
       train.runs: 48
       train.episodes: 10000

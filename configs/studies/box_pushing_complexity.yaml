@@ -31,8 +31,7 @@ scales:
       episodes: 20
   medium:           # the full grid, 16 runs x 30,000 env steps each (the step budget ends
     overrides:      # every run; an episode budget gave small teams ten times the updates of
-                    # large ones). Learning curves measured in env steps flatten by 20,000-30,000
-                    # steps for teams of 1-10 (docs/studies.md#the-medium-scale)
+                    # large ones), set where the curves flatten (docs/studies.md#the-medium-scale)
       env.max_steps: 150
       train.runs: 16
       train.episodes: 10000

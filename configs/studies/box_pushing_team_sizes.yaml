@@ -10,7 +10,7 @@ eval:
   sets: 50
   episodes: 100
 scales:
-  quick:            # three cells that finish on 2 cores in about ten minutes
+  quick:            # three cells: learning visible, small enough for a laptop
     grid:
       n_agents: [2, 4, 6]
     overrides:
@@ -25,9 +25,9 @@ scales:
       sets: 8
       episodes: 30
   medium:           # every cell: 16 runs x 40,000 env steps each, the paper's 500-step limit,
-    overrides:      # ε annealed over 15,000 steps: 37 min on 2 cores with --cluster local
-      train.runs: 16          # (measured). Every team's success curve is flat from 20,000 steps
-      train.episodes: 10000   # (61-82 % per 5,000 steps; docs/studies.md#the-medium-scale)
+    overrides:      # ε annealed over 15,000 steps; a step budget, so that every team gets the
+      train.runs: 16          # same updates, set past where the curves flatten (wall time and
+      train.episodes: 10000   # curves: docs/studies.md#the-medium-scale)
       train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000

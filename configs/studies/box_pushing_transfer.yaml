@@ -24,9 +24,9 @@ scales:
       sets: 6
       episodes: 20
   medium:           # every cell: 16 runs x 40,000 env steps each, the paper's 500-step limit,
-    overrides:      # ε annealed over 15,000 steps: the team-size study's cells and tests, which
-      train.runs: 16          # took 37 min on 2 cores with --cluster local (this preset not
-      train.episodes: 10000   # timed itself; docs/studies.md#the-medium-scale)
+    overrides:      # ε annealed over 15,000 steps: the team-size study's cells and tests
+      train.runs: 16          # (docs/studies.md#the-medium-scale)
+      train.episodes: 10000
       train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000

@@ -24,8 +24,8 @@ scales:
       episodes: 20
   medium:           # the team-size study's medium budget (40,000 env steps a run, ε annealed
     overrides:      # over 15,000 steps) with 8 runs a cell: the five W_f cells of a team size
-      train.runs: 8           # train as one (packed); wall time estimated, not timed
-      train.episodes: 10000   # (docs/studies.md#the-medium-scale)
+      train.runs: 8           # train as one (packed; docs/studies.md#the-medium-scale)
+      train.episodes: 10000
       train.env_steps: 40000
       train.eps_end: 0.05
       train.eps_steps: 15000

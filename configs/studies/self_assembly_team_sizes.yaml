@@ -24,8 +24,8 @@ scales:
       sets: 4
       episodes: 10
   medium:           # 8 runs x 300 episodes of at most 100 steps, ε annealed over 4,000 steps:
-    overrides:      # 21 min on 2 cores with --cluster local (measured); every team's return
-      env.max_steps: 100      # flattens by 200-250 episodes (docs/studies.md#the-medium-scale)
+    overrides:      # past where every team's return flattens (its curves and wall time:
+      env.max_steps: 100      # docs/studies.md#the-medium-scale)
       train.runs: 8
       train.episodes: 300
       train.eps_end: 0.05

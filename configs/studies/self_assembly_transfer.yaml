@@ -23,8 +23,8 @@ scales:
       sets: 4
       episodes: 10
   medium:           # 8 runs x 500 episodes of at most 100 steps, ε annealed over 4,000 steps:
-    overrides:      # past where the returns of N = 4 and 12 flatten (200-250 episodes,
-      env.max_steps: 100      # measured); wall time estimated (docs/studies.md#the-medium-scale)
+    overrides:      # well past where the returns flatten, for the transfer matrix's
+      env.max_steps: 100      # settled networks (docs/studies.md#the-medium-scale)
       train.runs: 8
       train.episodes: 500
       train.eps_end: 0.05

@@ -24,8 +24,8 @@ scales:
       sets: 4
       episodes: 10
   medium:           # 8 runs x 300 episodes of at most 100 steps, ε annealed over 4,000 steps.
-    overrides:      # Returns of N = 4 and 12 flatten by 200-250 episodes (measured); wall time
-      env.max_steps: 100      # estimated, not timed (docs/studies.md#the-medium-scale)
+    overrides:      # past where the returns flatten (docs/studies.md#the-medium-scale)
+      env.max_steps: 100
       train.runs: 8
       train.episodes: 300
       train.eps_end: 0.05

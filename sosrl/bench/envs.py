@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
@@ -28,6 +29,7 @@ from sosrl.envs.self_assembly.dynamics import (
     pose_at,
 )
 from sosrl.envs.self_assembly.observation import observe as sa_observe
+from sosrl.envs.self_assembly.pymunk_backend import PymunkWorlds
 from sosrl.envs.step import N_ACTIONS
 
 ACTION_POOL = 16
@@ -177,10 +179,15 @@ def bench_self_assembly(
         "vel": torch.zeros(num_envs, 3, dtype=env.dtype, device=env.device),
     }
     numpy_actions = [a.cpu().numpy() for a in actions]
+    worlds = None
+    if backend == "pymunk":  # pymunk's step alone, in worlds of the bench's own at the start
+        worlds = PymunkWorlds(cfg, num_envs, n_agents)
+        start = p.start_pose.expand(num_envs, 3).double().numpy()
+        worlds.set_state(np.arange(num_envs), start, np.zeros_like(start))
 
     def bare(i: int) -> None:
-        if backend == "pymunk":
-            env._worlds.step(numpy_actions[i % ACTION_POOL])
+        if worlds is not None:
+            worlds.step(numpy_actions[i % ACTION_POOL])
             return
         vel = apply_pushes(p, state["pose"], state["vel"], actions[i % ACTION_POOL])
         path = free_motion(p, state["pose"], vel)
@@ -191,8 +198,6 @@ def bench_self_assembly(
         state["pose"] = torch.where(done, p.start_pose, pose)
         state["vel"] = torch.where(done, 0.0, vel)
 
-    if backend == "pymunk":  # fresh worlds: the env's were stepped far from the start
-        env.reset()
     bare_rate = _rate(bare, num_envs, min_time, device)
     name = f"self_assembly_{backend}" + ("_compiled" if compile else "")
     return _result(name, env, device, env_rate, bare_rate)

@@ -13,9 +13,8 @@ from sosrl.config import ConfigError, check_device
 from sosrl.experiment import ExperimentConfig, load_config
 from sosrl.files import check_folder
 from sosrl.rundir.layout import CONFIG, EVAL, OUTPUTS, PACK_RECORD
-from sosrl.studies.config import CELL_VALUES, STUDY_RECORD
+from sosrl.studies.layout import CELL_VALUES, ERROR_RECORD, STUDY_RECORD, TASK_RECORD
 from sosrl.studies.lease import LEASE
-from sosrl.studies.task import ERROR_RECORD, TASK_RECORD
 
 DEFAULT_PRESET = "box_pushing"
 

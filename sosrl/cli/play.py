@@ -9,10 +9,11 @@ from pathlib import Path
 from sosrl.cli.common import output_path
 from sosrl.config import ConfigError
 from sosrl.envs.drawing import display_available, pygame_module
-from sosrl.evaluation.recording import SUFFIXES, record, write_animation
-from sosrl.evaluation.window import play_window
 from sosrl.rundir.evaluate import EvalConfig
 from sosrl.rundir.read import greedy_scores, read_run
+from sosrl.viewing.animation import SUFFIXES, write_animation
+from sosrl.viewing.recording import record
+from sosrl.viewing.window import play_window
 
 DEFAULT_OUT = "play.gif"
 """Where the episodes go without ``--out`` and without a display: inside the run directory."""

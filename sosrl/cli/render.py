@@ -14,7 +14,7 @@ from sosrl.envs.box_pushing.heuristic import HeuristicPolicy
 from sosrl.envs.drawing import save_png
 from sosrl.envs.registry import get_task, make_env
 from sosrl.envs.step import Outcome
-from sosrl.trainers.config import episode_env
+from sosrl.experiment import episode_env
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:

@@ -15,7 +15,7 @@ from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.files import check_folder
 from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
-from sosrl.studies.config import SCALES, STUDY_RECORD, StudyConfig, load_study
+from sosrl.studies.config import SCALES, StudyConfig, load_study
 from sosrl.studies.estimate import (
     Calibrator,
     Workers,
@@ -23,6 +23,7 @@ from sosrl.studies.estimate import (
     format_estimate,
     local_cluster,
 )
+from sosrl.studies.layout import STUDY_RECORD
 from sosrl.studies.lease import STALE_AFTER
 from sosrl.studies.runner import LocalBackend, StudyFailed, planned, run_study
 from sosrl.studies.status import format_status, study_status

@@ -19,17 +19,13 @@ from sosrl.cli.common import (
 )
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
-from sosrl.evaluation.recording import require_video_writer
 from sosrl.experiment import ExperimentConfig, load_configs, values_name
 from sosrl.files import check_folder
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
-    EPISODES,
-    NETWORKS,
+    FINAL_OUTPUTS,
     PACK_RECORD,
-    SUMMARY,
-    TRAJECTORY,
     create_pack_dir,
     create_run_dir,
     read_pack_record,
@@ -39,10 +35,9 @@ from sosrl.rundir.training import train_runs
 from sosrl.trainers.checkpoint import check_belongs
 from sosrl.trainers.memory import check_fits
 from sosrl.trainers.pack import Pack
+from sosrl.viewing.video import require_video_writer
 
 QUICK_PRESET = "box_pushing_quick"
-FINAL_OUTPUTS = (EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
-"""A finished run's outputs; a resume makes those that are missing."""
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:

@@ -7,6 +7,7 @@ rendering works on machines without a display. Frames are ``uint8`` arrays ``[H,
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import sys
@@ -153,4 +154,8 @@ def save_png(frame: np.ndarray, path: str | Path) -> Path:
         raise ValueError(f"expected a uint8 [H, W, 3] frame, got {frame.dtype} {frame.shape}")
     make_folder(path.parent)
     surface = pg.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2)))
-    return atomic_write(path, lambda file: pg.image.save(surface, file, "frame.png"))
+    # Encoded in memory first: pygame's writer prints a full disk's error, and libpng's, to
+    # stderr before its own; the file's write then fails as any other (a WriteError).
+    picture = io.BytesIO()
+    pg.image.save(surface, picture, "frame.png")
+    return atomic_write(path, lambda file: file.write(picture.getvalue()))

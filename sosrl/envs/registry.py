@@ -27,7 +27,7 @@ class Task:
     config_cls: type
     make: Callable[..., EnvBase]
     score: Callable[[Any], torch.Tensor]
-    """Episode score 0–100 from an :class:`~sosrl.evaluation.play.EpisodeResult` (``[W]``)."""
+    """Episode score 0–100 from an :class:`~sosrl.rollouts.episode.EpisodeResult` (``[W]``)."""
     score_name: str
     transfer_from_successful: bool
     """Whether transfer tests draw network sets from the runs whose greedy test succeeded."""

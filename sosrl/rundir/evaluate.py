@@ -12,7 +12,6 @@ the reported scores themselves; see docs/evaluation.md for the bias this brings)
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,11 +20,12 @@ from typing import Any, Literal, get_args
 import torch
 
 from sosrl.config import check
-from sosrl.evaluation.transfer import best_runs, network_sets, transfer_test
+from sosrl.experiment import ExperimentConfig
 from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.rollouts.protocol import transfer_tests
+from sosrl.rollouts.transfer import best_runs, network_sets
 from sosrl.rundir.read import greedy_scores, greedy_success, read_run
 from sosrl.statistics import standard_error
-from sosrl.trainers.config import ExperimentConfig, episode_env
 
 Selection = Literal["successful", "best"]
 SELECTIONS: tuple[str, ...] = get_args(Selection)
@@ -114,14 +114,6 @@ def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     }
 
 
-def transfer_env(cfg: ExperimentConfig, n_test: int, max_steps: int = 0) -> Any:
-    """The env config of a transfer test of ``n_test`` agents: the trained team's episode
-    limit for that team (:func:`~sosrl.trainers.config.episode_env`), or ``max_steps`` env
-    steps where it is > 0 (:attr:`EvalConfig.max_steps`)."""
-    env_cfg = episode_env(cfg, n_test)  # the time limit of a team of n_test
-    return dataclasses.replace(env_cfg, max_steps=max_steps) if max_steps else env_cfg
-
-
 Progress = Callable[[dict[str, Any]], None]
 """Called with each transfer row as soon as it is known (with ``select="best"``, the rows of a
 test team size come together, once all its noise levels are played)."""
@@ -148,24 +140,13 @@ def evaluate_run(
     runs = network_sets(cfg.task, success, spec.sets, gen)
     if not runs:
         return rows  # no successful run to transfer from
-    for p in spec.noise:
-        for n_test in sizes:
-            env_cfg = transfer_env(cfg, n_test, spec.max_steps)
-            result = transfer_test(
-                cfg.task,
-                env_cfg,
-                networks,
-                runs,
-                n_test,
-                spec.episodes,
-                p,
-                env_cfg.max_steps,
-                seed=seed,
-                device=device,
-            )
-            rows.append({"test": "transfer", **result.row()})
-            if progress is not None:
-                progress(rows[-1])
+    played = transfer_tests(
+        cfg, networks, runs, sizes, spec.noise, spec.episodes, spec.max_steps, seed, device
+    )
+    for result in played:
+        rows.append({"test": "transfer", **result.row()})
+        if progress is not None:
+            progress(rows[-1])
     return rows
 
 
@@ -179,27 +160,24 @@ def _best_rows(
     progress: Progress | None,
 ) -> list[dict[str, Any]]:
     """``select="best"``: every run tested once per (noise level, #Ts); per #Ts the best
-    ``min(sets, R)`` runs by :func:`~sosrl.evaluation.transfer.best_runs` on those scores; the
+    ``min(sets, R)`` runs by :func:`~sosrl.rollouts.transfer.best_runs` on those scores; the
     rows over the kept runs, noise levels outer. The authors' code, not SPEC §4's draw."""
     every_run = list(range(networks.n_runs))
     kept: dict[tuple[int, int], dict[str, Any]] = {}  # rows by (noise index, size index)
     for j, n_test in enumerate(sizes):
-        env_cfg = transfer_env(cfg, n_test, spec.max_steps)
-        results = [
-            transfer_test(
-                cfg.task,
-                env_cfg,
+        results = list(
+            transfer_tests(
+                cfg,
                 networks,
                 every_run,
-                n_test,
+                [n_test],
+                spec.noise,
                 spec.episodes,
-                p,
-                env_cfg.max_steps,
-                seed=seed,
-                device=device,
+                spec.max_steps,
+                seed,
+                device,
             )
-            for p in spec.noise
-        ]
+        )
         best = best_runs([r.set_scores for r in results], spec.sets)
         for i, result in enumerate(results):
             kept[i, j] = {"test": "transfer", **result.subset(best).row()}

@@ -25,9 +25,8 @@ from pathlib import Path
 
 from sosrl.config import ConfigError, dump_yaml, read_yaml
 from sosrl.errors import ArtifactError, InputError
-from sosrl.experiment import resolved
+from sosrl.experiment import ExperimentConfig, resolved
 from sosrl.files import check_folder, create_new, make_folder, stale_temporaries, write_text
-from sosrl.trainers.config import ExperimentConfig
 
 CONFIG = "config.yaml"
 CHECKPOINT = "checkpoint.pt"
@@ -54,11 +53,21 @@ def create_pack_dir(out_dir: str | Path, name: str, runs: list[str]) -> Path:
     """Make ``<out_dir>/<name>``, the directory of several runs trained as one (each a run
     directory inside it, named in ``runs``), and write its ``pack.yaml``; refused as
     :func:`create_run_dir` refuses."""
-    return _claim(Path(out_dir) / name, name, PACK_RECORD, dump_yaml({"runs": list(runs)}))
+    return _claim(Path(out_dir) / name, name, PACK_RECORD, _pack_record(runs))
+
+
+def write_pack_record(pack_dir: Path, runs: list[str]) -> None:
+    """Write (or replace) ``pack_dir``'s ``pack.yaml``: it trains the run directories
+    ``runs``, each a path relative to ``pack_dir``."""
+    write_text(pack_dir / PACK_RECORD, _pack_record(runs))
+
+
+def _pack_record(runs: list[str]) -> str:
+    return dump_yaml({"runs": [str(r) for r in runs]})
 
 
 def read_pack_record(pack_dir: Path) -> list[Path]:
-    """The run directories a pack directory trains."""
+    """The run directories a pack directory trains (:func:`write_pack_record`)."""
     try:
         record = read_yaml((pack_dir / PACK_RECORD).read_text())
         runs = [pack_dir / str(name) for name in record["runs"]]
@@ -71,6 +80,9 @@ def read_pack_record(pack_dir: Path) -> list[Path]:
 
 OUTPUTS = (CHECKPOINT, EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
 """The files a training writes into its run directory (a pack directory: the checkpoint)."""
+FINAL_OUTPUTS = (EPISODES, NETWORKS, TRAJECTORY, SUMMARY)
+"""A finished run's outputs, made from its final checkpoint: a ``--resume`` makes those that
+are missing, and a run with all of them has finished."""
 
 
 @contextmanager

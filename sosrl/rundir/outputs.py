@@ -8,13 +8,12 @@ from typing import Any
 from sosrl.envs.drawing import save_png
 from sosrl.envs.registry import get_task
 from sosrl.envs.step import Outcome
-from sosrl.evaluation import recording
-from sosrl.experiment import resolved
+from sosrl.experiment import ExperimentConfig, resolved
 from sosrl.files import write_json
 from sosrl.modules.saving import save_networks
 from sosrl.rundir.layout import EPISODES, NETWORKS, SUMMARY, TRAJECTORY
-from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.iql import TrainResult
+from sosrl.viewing import video
 
 
 def write_outputs(result: TrainResult, cfg: ExperimentConfig, run_dir: Path, logger=None) -> None:
@@ -30,9 +29,9 @@ def write_outputs(result: TrainResult, cfg: ExperimentConfig, run_dir: Path, log
     save_png(frame, run_dir / TRAJECTORY)
     if logger is not None:
         logger.add_image("greedy/trajectory", frame, dataformats="HWC")
-        if recording.video_writer_installed():  # TensorBoard writes videos through moviepy
-            video = recording.greedy_video(cfg, result.networks, best_run(result, cfg))
-            logger.add_video("greedy/episode", video, fps=recording.VIDEO_FPS)
+        if video.video_writer_installed():  # TensorBoard writes videos through moviepy
+            clip = video.greedy_video(cfg, result.networks, best_run(result, cfg))
+            logger.add_video("greedy/episode", clip, fps=video.VIDEO_FPS)
         flat = {
             k: v
             for k, v in _flatten(resolved(cfg)).items()

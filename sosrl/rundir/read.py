@@ -17,12 +17,11 @@ from sosrl.config import ConfigError
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import Outcome
 from sosrl.errors import ArtifactError
-from sosrl.experiment import load_config
+from sosrl.experiment import ExperimentConfig, load_config
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.modules.policy import q_net_for_env
 from sosrl.modules.saving import load_networks
 from sosrl.rundir.layout import CONFIG, EVAL, EVAL_TABLE, NETWORKS, SUMMARY
-from sosrl.trainers.config import ExperimentConfig
 
 
 def read_run(run_dir: Path) -> tuple[ExperimentConfig, BatchedDuelingQNet, dict[str, Any]]:

@@ -17,15 +17,15 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from sosrl.evaluation.recording import VideoHook, require_video_writer
+from sosrl.experiment import ExperimentConfig
 from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD, remove_leftovers, training_lock
 from sosrl.rundir.outputs import write_outputs
 from sosrl.trainers.checkpoint import check_belongs, checkpoint_step
-from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.hooks import EvalHook
 from sosrl.trainers.iql import TrainResult
 from sosrl.trainers.iql import train_pack as train_pack_of
 from sosrl.trainers.pack import Pack
+from sosrl.viewing.video import VideoHook, require_video_writer
 
 
 def train_run(

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 
 from sosrl.config import ConfigError, load_yaml
-from sosrl.rundir.layout import CONFIG, EPISODES, EVAL, EVAL_TABLE, SUMMARY
-from sosrl.rundir.read import greedy_scores, read_eval_table, read_run_config, read_summary
-from sosrl.studies.config import CELL_VALUES, STUDY_RECORD
+from sosrl.rundir.layout import CONFIG, EPISODES, EVAL, EVAL_TABLE
+from sosrl.rundir.read import greedy_scores, read_eval_table, read_run_config
+from sosrl.studies.layout import CELL_VALUES, STUDY_RECORD, cell_dirs, cell_summary
 from sosrl.trainers.episodes import load_episodes
 
 
@@ -47,7 +47,7 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
         raise ConfigError("STUDY_DIR", str(study_dir), "no study.yaml: not a study directory")
     record = load_yaml(marker)
     cells = []
-    for run_dir in sorted((study_dir / "cells").glob("*"), key=_sort_key):
+    for run_dir in sorted(cell_dirs(study_dir), key=_sort_key):
         if not (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
             continue  # not finished
         cells.append(read_cell(run_dir))
@@ -59,7 +59,7 @@ def read_study(study_dir: Path) -> tuple[dict, list[CellData]]:
 def read_cell(run_dir: Path) -> CellData:
     """One finished cell's config, episodes, greedy scores and evaluation table."""
     cfg = read_run_config(run_dir / CONFIG)
-    summary = read_summary(run_dir / SUMMARY, cfg)
+    summary = cell_summary(run_dir, cfg)
     rows = read_eval_table(run_dir)
     episodes = load_episodes(run_dir / EPISODES, cfg.train.runs)
     count = episodes["count"]

@@ -112,6 +112,9 @@ class DaskBackend:
     """Runs a study's tasks on a Dask cluster's workers, largest first, and yields each as
     it finishes (see the module docstring)."""
 
+    in_process = False
+    """The tasks run on the workers: each checks its own memory and packages."""
+
     def __init__(self, client: Any, wait_for_workers: float = 60.0, min_workers: int = 1):
         """``min_workers``: how many workers to wait for (at most ``wait_for_workers``
         seconds) before the study is planned: the packs are sized for the workers there are

@@ -25,17 +25,12 @@ from sosrl.config import (
     load_yaml,
     parse_override,
 )
-from sosrl.experiment import build, preset_dir, read_source, values_name
+from sosrl.experiment import ExperimentConfig, build, preset_dir, read_source, values_name
 from sosrl.rundir.evaluate import EvalConfig
-from sosrl.trainers.config import ExperimentConfig
 
 SCALES = ("quick", "medium", "paper")
 """A study's scales; ``quick`` and ``paper`` always exist (the study's own values where it gives
 none), ``medium`` only where the study defines it."""
-STUDY_RECORD = "study.yaml"
-"""In a study directory: the study, scale and overrides it was started with."""
-CELL_VALUES = "cell.yaml"
-"""In each cell's run directory: the cell's grid values."""
 VARIANT = "variant"
 """The grid key that picks one of a study's named ``variants`` (not a config key)."""
 

@@ -9,16 +9,22 @@ same cell (a task re-queued while a slow worker still trains it, or a second dri
 the same study) finds the lease fresh. It waits until the lease is released, and then finds the
 cell done, or until the lease goes stale.
 
-A lease is **stale** when its holder is gone:
-- on the waiter's own host, no process of that pid and start exists;
-- on any host, the waiter has seen the file unchanged (the same token, modification time and
-  size) for the longer of the two timeouts, the holder's and the waiter's. This is measured on
-  the waiter's monotonic clock, so clocks that disagree between hosts do not matter.
+A lease is **stale** when its holder is gone (:func:`is_stale`, the one judgement):
+- on the judge's own host, no process of that pid and start exists;
+- on any host, the file has been silent (no heartbeat) for longer than the longer of the two
+  timeouts, the holder's and the judge's. A waiter measures the silence as the time it has seen
+  the file unchanged (the same content, modification time and size) on its own monotonic clock,
+  so clocks that disagree between hosts do not matter. A glance (``--status``,
+  :func:`fresh_holder`) cannot watch: it takes the heartbeat's age by its own clock.
 
 A stale lease is taken over under a short take-over lock (``cell.lock.takeover``, created whole
 under a name that must not exist: :func:`sosrl.files.create_new`). Under that lock, the waiter
 checks that the lease is still exactly the file it judged stale, removes it, and creates its
-own. So of several waiters one takes over, and a fresh lease is never removed.
+own. The holder it judges is read from that same observation of the file, never from a
+separate read, so of several waiters one takes over, and a fresh lease is never removed.
+
+Every clock a lease reads, its waits and the heartbeat's stamp go through a :class:`LeaseClock`
+(the system's by default), so that a test can move time by hand instead of sleeping.
 
 A holder that stalls for longer than the timeout (a hung or cut-off host) and then comes back
 finds its lease taken over (:attr:`Lease.lost`). It cannot be stopped from outside, and its
@@ -38,7 +44,7 @@ from pathlib import Path
 
 import yaml
 
-from sosrl.files import create_new
+from sosrl.files import create_new, process_alive
 
 LEASE = "cell.lock"
 """In a cell's run directory while a task trains it."""
@@ -58,7 +64,7 @@ class Holder:
     does not pass for the holder."""
     token: str
     start: float
-    """When the lease was taken (the holder's ``time.time()``)."""
+    """When the lease was taken (the holder's wall clock, :meth:`LeaseClock.time`)."""
     stale_after: float
     """The holder's timeout: waiters wait at least this long for a heartbeat."""
 
@@ -66,11 +72,53 @@ class Holder:
         return yaml.safe_dump(asdict(self), sort_keys=False)
 
 
+class LeaseClock:
+    """The clocks a lease reads and its waits: the system's. A test passes a subclass whose
+    time it moves by hand (as :class:`~sosrl.bench.breakdown.PhaseClock` takes its ``now``)."""
+
+    def time(self) -> float:
+        """Wall-clock seconds (``time.time()``): when a lease is taken, a heartbeat's age."""
+        return time.time()
+
+    def monotonic(self) -> float:
+        """A waiter's watch (``time.monotonic()``): how long it has seen a lease unchanged."""
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        """A waiter's pause between tries."""
+        time.sleep(seconds)
+
+    def wait(self, stop: threading.Event, seconds: float) -> bool:
+        """The heartbeat's pause: ``seconds``, or less when ``stop`` is set; whether it is."""
+        return stop.wait(seconds)
+
+    def stamp(self, path: Path) -> None:
+        """A heartbeat: the file's modification time set to now."""
+        os.utime(path)
+
+    def age(self, path: Path) -> float:
+        """Seconds since the file's last heartbeat, by this clock (inf when it is gone)."""
+        try:
+            return self.time() - path.stat().st_mtime
+        except OSError:
+            return math.inf
+
+
+SYSTEM_CLOCK = LeaseClock()
+
+
+def _parse(text: bytes) -> Holder | None:
+    try:
+        return Holder(**yaml.safe_load(text.decode("utf-8")))
+    except (UnicodeDecodeError, yaml.YAMLError, TypeError, ValueError):
+        return None
+
+
 def read_holder(folder: str | Path) -> Holder | None:
     """The lease in ``folder``, or None when there is none (or it is not a lease file)."""
     try:
-        return Holder(**yaml.safe_load((Path(folder) / LEASE).read_text(encoding="utf-8")))
-    except (OSError, yaml.YAMLError, TypeError, ValueError):
+        return _parse((Path(folder) / LEASE).read_bytes())
+    except OSError:
         return None
 
 
@@ -96,24 +144,36 @@ def _proc_start(pid: int) -> str:
 
 def holder_alive(holder: Holder) -> bool | None:
     """Whether the holder's process runs: True/False on its own host, None elsewhere (then
-    only the heartbeat tells)."""
+    only the heartbeat tells). A pid now another process's (another start) is not the holder."""
     if holder.host != socket.gethostname():
         return None
-    try:
-        state = Path(f"/proc/{holder.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:  # no such process (or no /proc: ask the kernel)
-        if Path("/proc/self/stat").exists():
-            return False
-        try:
-            os.kill(holder.pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
-    if state == "Z":  # killed, not yet reaped by its parent
+    if not process_alive(holder.pid):
         return False
     return not holder.proc_start or _proc_start(holder.pid) == holder.proc_start
+
+
+def is_stale(holder: Holder | None, silent_for: float, stale_after: float) -> bool:
+    """Whether a lease is stale (see the module docstring): its holder is known to be gone, or
+    its file has been silent for ``silent_for`` seconds, longer than the longer of the
+    holder's timeout and the judge's ``stale_after``. ``holder`` None: a file that cannot be
+    read as a lease (cut short by a crash), judged by its silence alone."""
+    if holder is not None and holder_alive(holder) is False:
+        return True
+    wait = max(stale_after, holder.stale_after if holder is not None else 0.0)
+    return silent_for > wait
+
+
+def fresh_holder(
+    folder: str | Path, stale_after: float = STALE_AFTER, clock: LeaseClock = SYSTEM_CLOCK
+) -> Holder | None:
+    """The holder of the lease in ``folder`` while it is fresh, judged at a glance by
+    :func:`is_stale` (None when there is no lease, or it is stale). A glance cannot watch the
+    file: its silence is the heartbeat's age by this host's clock, which another host's clock
+    may skew (fine for a display; taking a lease over never compares clocks)."""
+    holder = read_holder(folder)
+    if holder is None or is_stale(holder, clock.age(Path(folder) / LEASE), stale_after):
+        return None
+    return holder
 
 
 def check_timeout(stale_after: float) -> float:
@@ -129,10 +189,18 @@ class Lease:
     another holder's lease is fresh) and kept fresh by a heartbeat thread until
     :meth:`release`. Use it as a context manager."""
 
-    def __init__(self, folder: str | Path, *, stale_after: float = STALE_AFTER, poll: float = 1.0):
+    def __init__(
+        self,
+        folder: str | Path,
+        *,
+        stale_after: float = STALE_AFTER,
+        poll: float = 1.0,
+        clock: LeaseClock = SYSTEM_CLOCK,
+    ):
         self.path = Path(folder) / LEASE
         self.stale_after = check_timeout(stale_after)
         self.poll = float(poll)
+        self.clock = clock
         self.token = uuid.uuid4().hex
         self.lost = False
         """Set when the heartbeat found the lease gone or another's: it was taken over."""
@@ -146,11 +214,14 @@ class Lease:
         tries."""
         seen = {} if seen is None else seen
         if not self._create():
-            current = read_holder(self.path.parent)
+            observed = _seen(self.path)
+            if observed is None:
+                return False  # gone meanwhile: the next try creates it
+            current = _parse(observed[0])
             # Ours after all: the create went through though the file system said otherwise
             # (NFS can); else another's, to wait for or to take over when stale.
             if current is None or current.token != self.token:
-                if not (self._stale_now(current, seen) and self._take_over(seen)):
+                if not (self._stale_now(observed, current, seen) and self._take_over(seen)):
                     return False
         self._thread = threading.Thread(target=self._beat, name=f"lease {self.path}", daemon=True)
         self._thread.start()
@@ -159,9 +230,8 @@ class Lease:
     def _create(self) -> bool:
         """Create this lease's file, whole, if there is none; whether it did."""
         pid = os.getpid()
-        me = Holder(
-            socket.gethostname(), pid, _proc_start(pid), self.token, time.time(), self.stale_after
-        )
+        now = self.clock.time()
+        me = Holder(socket.gethostname(), pid, _proc_start(pid), self.token, now, self.stale_after)
         try:
             create_new(self.path, me.text())
         except FileExistsError:
@@ -172,26 +242,21 @@ class Lease:
         """Take the lease, waiting while another holder's is fresh; False after ``timeout``
         seconds without it (None: wait as long as it takes)."""
         seen: dict = {}
-        until = None if timeout is None else time.monotonic() + timeout
+        until = None if timeout is None else self.clock.monotonic() + timeout
         while not self.try_acquire(seen):
-            if until is not None and time.monotonic() >= until:
+            if until is not None and self.clock.monotonic() >= until:
                 return False
-            time.sleep(self.poll)
+            self.clock.sleep(self.poll)
         return True
 
-    def _stale_now(self, holder: Holder | None, seen: dict) -> bool:
-        """Whether the lease file, as it is now, is stale (see the module docstring); what was
-        judged is kept in ``seen["judged"]`` for :meth:`_take_over`. A file that cannot be
-        read as a lease (cut short by a crash) goes stale like a silent one."""
-        observed = _seen(self.path)
-        if observed is None:
-            return False  # gone meanwhile: the next try creates it
-        seen.setdefault(observed, time.monotonic())
+    def _stale_now(self, observed: tuple, holder: Holder | None, seen: dict) -> bool:
+        """Whether the lease file as ``observed`` (``holder``: read from that observation) is
+        stale, by :func:`is_stale`, its silence the time this waiter has seen it unchanged;
+        what was judged is kept in ``seen["judged"]`` for :meth:`_take_over`."""
+        now = self.clock.monotonic()
+        seen.setdefault(observed, now)
         seen["judged"] = observed
-        if holder is not None and holder_alive(holder) is False:
-            return True
-        wait = max(self.stale_after, holder.stale_after if holder else 0.0)
-        return time.monotonic() - seen[observed] > wait
+        return is_stale(holder, now - seen[observed], self.stale_after)
 
     def _take_over(self, seen: dict) -> bool:
         """Replace the lease judged stale by this one, under the take-over lock; False when
@@ -217,8 +282,8 @@ class Lease:
         if observed is None:
             return
         key = ("guard", observed)
-        first = seen.setdefault(key, time.monotonic())
-        if time.monotonic() - first > self.stale_after:
+        first = seen.setdefault(key, self.clock.monotonic())
+        if self.clock.monotonic() - first > self.stale_after:
             aside = guard.with_name(f".{guard.name}.{self.token}")
             try:
                 os.rename(guard, aside)
@@ -229,13 +294,13 @@ class Lease:
     # -- holding it ---------------------------------------------------------------------------
     def _beat(self) -> None:
         every = self.stale_after / 4
-        while not self._stop.wait(every):
+        while not self.clock.wait(self._stop, every):
             current = read_holder(self.path.parent)
             if current is None or current.token != self.token:
                 self.lost = True  # taken over: never touch the new holder's lease
                 return
             try:
-                os.utime(self.path)  # the heartbeat: the file's time, not its content
+                self.clock.stamp(self.path)  # the heartbeat: the file's time, not its content
             except OSError:
                 self.lost = True
                 return

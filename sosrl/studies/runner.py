@@ -25,17 +25,25 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from sosrl.config import ConfigError, dump_yaml, from_dict, load_yaml, to_dict
-from sosrl.evaluation.recording import require_video_writer
+from sosrl.experiment import unplaced
 from sosrl.files import make_folder, write_text
 from sosrl.progress import note, progress_bar
 from sosrl.rundir.layout import CHECKPOINT, CONFIG
 from sosrl.rundir.read import read_run_config
-from sosrl.studies.config import CELL_VALUES, STUDY_RECORD, Cell, StudyConfig, plan
+from sosrl.studies.config import Cell, StudyConfig, plan
+from sosrl.studies.layout import (
+    CELL_VALUES,
+    CELLS,
+    ERROR_RECORD,
+    STUDY_RECORD,
+    cell_dir,
+    cell_state,
+)
 from sosrl.studies.lease import STALE_AFTER
-from sosrl.studies.task import ERROR_RECORD, Failure, UnitResult, UnitTask, run_unit
-from sosrl.studies.units import cell_state, plan_trainings, unit_cost, unit_dir
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.studies.task import Failure, UnitResult, UnitTask, run_unit
+from sosrl.studies.units import plan_trainings, unit_cost, unit_dir
 from sosrl.trainers.memory import bytes_per_run, check_fits
+from sosrl.viewing.video import require_video_writer
 
 Outcome = UnitResult | Failure
 """What a task gave: its result, or how it failed."""
@@ -49,6 +57,9 @@ class Backend(Protocol):
     slot_bytes: int | None
     """The memory of one slot (a worker's limit), or None: this machine's, shared by the
     slots."""
+    in_process: bool
+    """Whether the tasks run in this process: then this machine's memory and packages are
+    theirs (checked before anything starts) and a training's own progress bar can show."""
 
     def probe(self, study_dir: Path) -> None:
         """Check, before any training, that the backend can work in ``study_dir``."""
@@ -63,6 +74,7 @@ class LocalBackend:
 
     slots = 1
     slot_bytes = None
+    in_process = True
 
     def probe(self, study_dir: Path) -> None:
         pass  # this process made the folder
@@ -88,7 +100,7 @@ class StudyFailed(Exception):
         self.failures = failures
         lines = [f"{len(failures)} of {total} trainings failed in {study_dir}:"]
         lines += [f"  {name}: {_one_line(f.error)}" for name, f in failures]
-        lines.append(f"tracebacks: cells/<cell>/{ERROR_RECORD}")
+        lines.append(f"tracebacks: {CELLS}/<cell>/{ERROR_RECORD}")
         lines.append("fix the cause and run the same command again: finished cells are kept")
         super().__init__("\n".join(lines))
 
@@ -108,8 +120,8 @@ def planned(
         other = "holds a different study (or scale, or overrides); choose --out"
         raise ConfigError("study", str(study_dir), other)
     for cell in cells:  # a cell directory must hold this cell's config, or nothing
-        cfg_file = study_dir / "cells" / cell.id / CONFIG
-        if cfg_file.is_file() and _unplaced(read_run_config(cfg_file)) != _unplaced(cell.config):
+        cfg_file = cell_dir(study_dir, cell.id) / CONFIG
+        if cfg_file.is_file() and unplaced(read_run_config(cfg_file)) != unplaced(cell.config):
             raise ConfigError("study", str(cfg_file), "holds another config than this cell's")
     return study_dir, cells
 
@@ -150,10 +162,10 @@ def prepare(
         make_folder(study_dir)
         write_text(marker, dump_yaml(_record(study, scale, overrides)))
     for cell in cells:
-        cell_dir = study_dir / "cells" / cell.id
-        if not (cell_dir / CELL_VALUES).is_file():  # the grid values, for the report
-            make_folder(cell_dir)
-            write_text(cell_dir / CELL_VALUES, dump_yaml(cell.values))
+        home = cell_dir(study_dir, cell.id)
+        if not (home / CELL_VALUES).is_file():  # the grid values, for the report
+            make_folder(home)
+            write_text(home / CELL_VALUES, dump_yaml(cell.values))
     return study_dir, cells
 
 
@@ -180,18 +192,18 @@ def run_study(
     ``stale_after``: seconds without a heartbeat after which a cell's lease is taken over.
     """
     backend = backend or LocalBackend()
-    if isinstance(backend, LocalBackend):  # a cluster's workers are sized by their limits
+    if backend.in_process:  # a cluster's workers are sized by their limits
         check_local(study, scale, overrides, out)
     study_dir, cells = prepare(study, scale, overrides, out)
     spec = study.at(scale)[2]
     backend.probe(study_dir)
     slots = backend.slots
     units, split = plan_trainings(study_dir, cells, pack, pack_max, slots, backend.slot_bytes)
-    local = isinstance(backend, LocalBackend)
+    local = backend.in_process
     tasks = [
         UnitTask(str(study_dir), tuple(u), spec, threads, stale_after, progress and local)
         for u in units
-        if any(cell_state(study_dir / "cells" / c.id) != "done" for c in u)
+        if any(cell_state(cell_dir(study_dir, c.id)) != "done" for c in u)
     ]
     done_before = len(cells) - sum(len(t.cells) for t in tasks)
     bar = progress_bar(len(cells), "cells", "cell", enabled=progress, initial=done_before)
@@ -219,7 +231,7 @@ def run_study(
         if progress:
             tc, at = task.cells[0].config.train, f"[{finished[0] + 1}/{len(cells)}]"
             resume = (unit_dir(study_dir, task.cells) / CHECKPOINT).is_file()
-            state = "resumable" if resume else cell_state(study_dir / "cells" / task.cells[0].id)
+            state = "resumable" if resume else cell_state(cell_dir(study_dir, task.cells[0].id))
             runs = sum(c.config.train.runs for c in task.cells)
             budget = f"{tc.episodes} episodes"
             if tc.env_steps:
@@ -233,7 +245,7 @@ def run_study(
             if isinstance(outcome, Failure):
                 failures.append((task.name, outcome))
                 for cell in task.cells:  # kept until the cell is done
-                    write_text(study_dir / "cells" / cell.id / ERROR_RECORD, outcome.traceback)
+                    write_text(cell_dir(study_dir, cell.id) / ERROR_RECORD, outcome.traceback)
                 if progress:
                     note(bar, f"    {task.name}: FAILED, {_one_line(outcome.error)}")
                 continue
@@ -254,7 +266,7 @@ def run_study(
                     note(bar, f"    {cell.id}: {score}{where}  ({clock})")
     if failures:
         raise StudyFailed(study_dir, failures, len(tasks))
-    undone = [c.id for c in cells if cell_state(study_dir / "cells" / c.id) != "done"]
+    undone = [c.id for c in cells if cell_state(cell_dir(study_dir, c.id)) != "done"]
     if undone:  # never so by design; said rather than reported as a finished study
         raise StudyFailed(study_dir, [(", ".join(undone), _NOT_DONE)], len(tasks))
     return study_dir
@@ -286,16 +298,7 @@ class _Clock:
         return f"{elapsed:,.0f} s so far, about {left:,.0f} s left"
 
 
-def _unplaced(cfg: ExperimentConfig) -> ExperimentConfig:
-    """A cell's config without where it lies (``train.out_dir`` and ``name``): the same study
-    reached by another spelling of ``--out`` (relative, absolute, through a link) or moved
-    elsewhere holds the same cells."""
-    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, out_dir="", name=""))
-
-
 def _placed(cell: Cell, study_dir: Path) -> Cell:
     """The cell with its run directory inside the study (``train.out_dir`` and ``name``)."""
-    train_cfg = dataclasses.replace(
-        cell.config.train, out_dir=str(study_dir / "cells"), name=cell.id
-    )
+    train_cfg = dataclasses.replace(cell.config.train, out_dir=str(study_dir / CELLS), name=cell.id)
     return dataclasses.replace(cell, config=dataclasses.replace(cell.config, train=train_cfg))

@@ -11,18 +11,24 @@ written and nothing is trained.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 from sosrl.errors import ArtifactError
-from sosrl.rundir.layout import CHECKPOINT, CONFIG, PACK_RECORD, SUMMARY, read_pack_record
+from sosrl.rundir.layout import CHECKPOINT, CONFIG, read_pack_record
 from sosrl.rundir.read import read_run_config
 from sosrl.studies.config import Cell
-from sosrl.studies.lease import LEASE, STALE_AFTER, holder_alive, read_holder
-from sosrl.studies.task import greedy_score, task_seconds
-from sosrl.studies.units import cell_cost, cell_state
+from sosrl.studies.layout import (
+    cell_dir,
+    cell_state,
+    cell_summary,
+    greedy_score,
+    recorded_packs,
+    task_seconds,
+)
+from sosrl.studies.lease import STALE_AFTER, fresh_holder
+from sosrl.studies.units import cell_cost
 from sosrl.trainers.checkpoint import read_checkpoint
 
 
@@ -36,18 +42,14 @@ def study_status(
     homes = _training_homes(study_dir)
     rows = []
     for cell in cells:
-        run_dir = study_dir / "cells" / cell.id
+        run_dir = cell_dir(study_dir, cell.id)
         state = cell_state(run_dir)
         budget = cell.config.train.episodes
-        holder = read_holder(run_dir)
-        if state != "done" and holder is not None:
-            alive = holder_alive(holder)
-            wait = max(stale_after, holder.stale_after)
-            fresh = alive is True or (alive is None and _beat_age(run_dir) < wait)
-            if fresh:
-                state = f"running on {holder.host}:{holder.pid}"
+        holder = fresh_holder(run_dir, stale_after) if state != "done" else None
+        if holder is not None:
+            state = f"running on {holder.host}:{holder.pid}"
         if state == "done":
-            (episodes, steps), score = _done_in_summary(run_dir, budget), greedy_score(run_dir)
+            (episodes, steps), score = _done_in_summary(cell, run_dir), greedy_score(run_dir)
         else:
             (episodes, steps), score = _progress(cell, run_dir, homes), None
         rows.append(
@@ -127,35 +129,28 @@ def _steps(row: dict[str, Any]) -> str:
     return f"{row['env_steps']:,}/{budget:,}" if budget else f"{row['env_steps']:,}"
 
 
-def _beat_age(run_dir: Path) -> float:
-    """Seconds since the lease's last heartbeat, by this host's clock (a display only: the
-    leases themselves never compare clocks)."""
-    try:
-        return time.time() - (run_dir / LEASE).stat().st_mtime
-    except OSError:
-        return float("inf")
-
-
 def _training_homes(study_dir: Path) -> dict[str, Path]:
     """The pack directory of each cell that trains in a pack, by cell id."""
     homes: dict[str, Path] = {}
-    for record in sorted((study_dir / "packs").glob(f"*/{PACK_RECORD}")):
+    for home in recorded_packs(study_dir):
         try:
-            members = read_pack_record(record.parent)
+            members = read_pack_record(home)
         except ArtifactError:
             continue
         for run_dir in members:
-            homes[run_dir.name] = record.parent
+            homes[run_dir.name] = home
     return homes
 
 
-def _done_in_summary(run_dir: Path, budget: int) -> tuple[int, int]:
-    """A finished cell's episodes (the slowest run's) and env steps, from its summary."""
+def _done_in_summary(cell: Cell, run_dir: Path) -> tuple[int, int]:
+    """A finished cell's episodes (the slowest run's) and env steps, from its summary (its
+    budget and 0 where the summary is unreadable: ``sosrl doctor`` says why)."""
+    budget = cell.config.train.episodes
     try:
-        summary = json.loads((run_dir / SUMMARY).read_text())
-        return int(min(summary.get("episodes_done", [budget]))), int(summary["env_steps"])
-    except (OSError, ValueError, KeyError, TypeError):
+        summary = cell_summary(run_dir, cell.config)
+    except ArtifactError:
         return budget, 0
+    return int(min(summary.get("episodes_done", [budget]))), int(summary["env_steps"])
 
 
 def _progress(cell: Cell, run_dir: Path, homes: dict[str, Path]) -> tuple[int, int]:

@@ -19,31 +19,33 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-import yaml
 
 from sosrl.envs.registry import get_task
 from sosrl.errors import InputError
-from sosrl.files import make_folder, write_table, write_text
+from sosrl.files import make_folder, write_table
 from sosrl.rundir.evaluate import EvalConfig, evaluate_run
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
     EVAL,
     EVAL_TABLE,
-    PACK_RECORD,
-    SUMMARY,
     write_config,
 )
-from sosrl.rundir.read import read_eval_table
 from sosrl.rundir.training import train_runs
-from sosrl.studies.config import STUDY_RECORD, Cell
+from sosrl.studies.config import Cell
+from sosrl.studies.layout import (
+    ERROR_RECORD,
+    STUDY_RECORD,
+    cell_dir,
+    cell_state,
+    evaluated,
+    greedy_score,
+    record_pack,
+    trained,
+    write_task_record,
+)
 from sosrl.studies.lease import STALE_AFTER, Lease
-from sosrl.studies.units import cell_cost, cell_state, unit_dir
-
-TASK_RECORD = "task.yaml"
-"""In a cell's run directory: where and in how many seconds its last task worked on it."""
-ERROR_RECORD = "error.txt"
-"""In a cell's run directory: the traceback of its last failed task (gone once it is done)."""
+from sosrl.studies.units import cell_cost, unit_dir
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ def run_unit(task: UnitTask) -> UnitResult:
             f"{socket.gethostname()} does not see the study directory {study_dir}: it must lie "
             "on a file system that the driver and every worker share"
         )
-    dirs = [study_dir / "cells" / c.id for c in task.cells]
+    dirs = [cell_dir(study_dir, c.id) for c in task.cells]
     with ExitStack() as held:
         # Leases in the order of the cells' ids, by every task alike: no two tasks can each
         # hold a lease the other waits for.
@@ -120,10 +122,10 @@ def run_unit(task: UnitTask) -> UnitResult:
             leases.append(held.enter_context(Lease(run_dir, stale_after=task.stale_after)))
         started = time.perf_counter()  # the work, not the wait for a lease
         worked = [cell_state(d) != "done" for d in dirs]
-        todo = [c for c, d in zip(task.cells, dirs, strict=True) if not (d / SUMMARY).is_file()]
+        todo = [c for c, d in zip(task.cells, dirs, strict=True) if not trained(d)]
         resumed = _train(study_dir, todo, task.progress) if todo else False
         for run_dir in dirs:
-            if not (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
+            if not evaluated(run_dir):
                 rows = evaluate_run(run_dir, task.eval)
                 make_folder(run_dir / EVAL)
                 write_table(rows, run_dir / EVAL / EVAL_TABLE)
@@ -141,8 +143,7 @@ def run_unit(task: UnitTask) -> UnitResult:
         for cell, run_dir, w in zip(task.cells, dirs, worked, strict=True):
             if w:  # a pack's time, shared by its cells in proportion to their work
                 share = seconds * cell_cost(cell) / max(total, 1)
-                record = {"host": result.host, "pid": result.pid, "seconds": round(share, 3)}
-                write_text(run_dir / TASK_RECORD, yaml.safe_dump({**record, "resumed": resumed}))
+                write_task_record(run_dir, result.host, result.pid, share, resumed)
     return result
 
 
@@ -153,7 +154,7 @@ def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
     grouped the study otherwise and trained some of them meanwhile (then the rest train as a
     pack of their own, with the same results: packing changes no cell's numbers).
     """
-    dirs = [study_dir / "cells" / c.id for c in cells]
+    dirs = [cell_dir(study_dir, c.id) for c in cells]
     home = unit_dir(study_dir, cells)
     resume = (home / CHECKPOINT).is_file() and all((d / CONFIG).is_file() for d in dirs)
     for cell, run_dir in zip(cells, dirs, strict=True):
@@ -161,21 +162,7 @@ def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
             write_config(cell.config, run_dir)
     if len(cells) > 1:
         make_folder(home)
-        runs = [f"../../cells/{c.id}" for c in cells]
-        write_text(home / PACK_RECORD, yaml.safe_dump({"runs": runs}))
+        record_pack(study_dir, home, [c.id for c in cells])
     members = [(c.config, d) for c, d in zip(cells, dirs, strict=True)]
     train_runs(members, home, resume=resume, progress=progress)
     return resume
-
-
-def task_seconds(run_dir: Path) -> float:
-    """The seconds of training a finished cell took (``task.yaml``; 0 without)."""
-    try:
-        return float(yaml.safe_load((run_dir / TASK_RECORD).read_text())["seconds"])
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
-        return 0.0
-
-
-def greedy_score(run_dir: Path) -> float:
-    """A finished cell's greedy score, from its evaluation table's first row."""
-    return float(read_eval_table(run_dir)[0]["score_mean"])

@@ -14,34 +14,18 @@ import itertools
 from collections.abc import Sequence
 from pathlib import Path
 
+from sosrl.experiment import episode_env
 from sosrl.rundir.layout import (
     CHECKPOINT,
-    CONFIG,
-    EVAL,
-    EVAL_TABLE,
-    PACK_RECORD,
-    SUMMARY,
     read_pack_record,
 )
 from sosrl.studies.config import Cell
-from sosrl.trainers.config import episode_env
+from sosrl.studies.layout import cell_dir, pack_dir, recorded_packs, trained
 from sosrl.trainers.memory import bytes_per_run, runs_that_fit
 from sosrl.trainers.pack import group_into_packs
 
 Unit = list[Cell]
 """What one task trains: one cell, or the cells of a pack."""
-
-
-def cell_state(run_dir: Path) -> str:
-    """``done``, ``resumable``, ``started`` (a config but no checkpoint) or ``new`` (nothing
-    but the cell's grid values)."""
-    if (run_dir / SUMMARY).is_file() and (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file():
-        return "done"
-    if (run_dir / CHECKPOINT).is_file() and (run_dir / CONFIG).is_file():
-        return "resumable"
-    if (run_dir / CONFIG).is_file():
-        return "started"
-    return "new"
 
 
 def cell_cost(cell: Cell) -> int:
@@ -65,8 +49,8 @@ def unit_cost(unit: Sequence[Cell]) -> int:
 def unit_dir(study_dir: Path, unit: Sequence[Cell]) -> Path:
     """Where a unit's checkpoint lies: the cell's run directory, or the pack's directory."""
     if len(unit) == 1:
-        return study_dir / "cells" / unit[0].id
-    return study_dir / "packs" / pack_id(unit)
+        return cell_dir(study_dir, unit[0].id)
+    return pack_dir(study_dir, pack_id(unit))
 
 
 def plan_trainings(
@@ -94,7 +78,7 @@ def plan_trainings(
     left = []
     started = _started_packs(study_dir, by_id) if pack else {}
     for cell in cells:
-        if (study_dir / "cells" / cell.id / SUMMARY).is_file():
+        if trained(cell_dir(study_dir, cell.id)):
             units.append([cell])
         elif cell.id in started:
             unit = started[cell.id]
@@ -110,13 +94,13 @@ def _started_packs(study_dir: Path, by_id: dict[str, Cell]) -> dict[str, list[Ce
     """The packs a study has started (each with its checkpoint), by each member cell's id,
     where all their cells are still to train."""
     started: dict[str, list[Cell]] = {}
-    for record in sorted((study_dir / "packs").glob(f"*/{PACK_RECORD}")):
-        if not (record.parent / CHECKPOINT).is_file():
+    for home in recorded_packs(study_dir):
+        if not (home / CHECKPOINT).is_file():
             continue
-        ids = [d.name for d in read_pack_record(record.parent)]
+        ids = [d.name for d in read_pack_record(home)]
         if not all(i in by_id for i in ids):
             continue  # a pack of another grid: not this study's to resume
-        if any((study_dir / "cells" / i / SUMMARY).is_file() for i in ids):
+        if any(trained(cell_dir(study_dir, i)) for i in ids):
             continue
         if any(i in started for i in ids):
             continue  # overlaps a pack taken already (two drivers packed otherwise): train anew

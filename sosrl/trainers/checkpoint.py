@@ -22,10 +22,15 @@ import torch
 from tensordict import TensorDict
 
 from sosrl.config import to_dict
-from sosrl.errors import LOAD_ERRORS, ArtifactError
+from sosrl.errors import (
+    LOAD_ERRORS,
+    ArtifactError,
+    CheckpointConfigError,
+    CheckpointVersionError,
+)
+from sosrl.experiment import ExperimentConfig
 from sosrl.files import save_torch
 from sosrl.torchrl_compat import collector_next_input
-from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.learner import Learner
 
 FORMAT = "sosrl.checkpoint/5"
@@ -94,7 +99,8 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
 
 def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
     """The state saved in ``path``, checked to be a sosrl checkpoint of this format (an
-    :class:`~sosrl.errors.ArtifactError` naming the file otherwise). Loaded with
+    :class:`~sosrl.errors.ArtifactError` naming the file otherwise; a
+    :class:`~sosrl.errors.CheckpointVersionError` for another version's). Loaded with
     ``weights_only=True``; with ``mmap`` its tensors are mapped, not read."""
     path = Path(path)
     try:
@@ -108,7 +114,7 @@ def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         found = state.get("format") if isinstance(state, dict) else None
         if isinstance(found, str) and found.startswith("sosrl.checkpoint/"):
-            raise ArtifactError(
+            raise CheckpointVersionError(
                 path,
                 f"checkpoint format {found} was written by another sosrl version; "
                 f"this one reads {FORMAT}",
@@ -122,10 +128,10 @@ def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
 
 def check_belongs(path: str | Path, configs: Sequence[ExperimentConfig]) -> int:
     """Refuse to resume the checkpoint ``path`` under ``configs`` (a run's config, or a pack's
-    cells') unless it was trained under exactly those: an
-    :class:`~sosrl.errors.ArtifactError` naming the keys that differ (seed, task, sizes and
-    hyper-parameters alike) and both values. Returns the checkpoint's step. Memory-mapped, so
-    the replay memories are not read: a cheap check before a resume opens anything for
+    cells') unless it was trained under exactly those: a
+    :class:`~sosrl.errors.CheckpointConfigError` naming the keys that differ (seed, task, sizes
+    and hyper-parameters alike) and both values. Returns the checkpoint's step. Memory-mapped,
+    so the replay memories are not read: a cheap check before a resume opens anything for
     writing."""
     state = read_checkpoint(path, mmap=True)
     saved = state["configs"]
@@ -139,7 +145,7 @@ def check_belongs(path: str | Path, configs: Sequence[ExperimentConfig]) -> int:
             cell = f" (cell {i})" if len(configs) > 1 else ""
             shown = ", ".join(f"{k} {a!r} -> {b!r}" for k, a, b in changed[:6])
             more = f" and {len(changed) - 6} more" if len(changed) > 6 else ""
-            raise ArtifactError(
+            raise CheckpointConfigError(
                 path,
                 f"was trained under another config than config.yaml's{cell}: {shown}{more}; "
                 "restore config.yaml, or start a new run",

@@ -15,9 +15,9 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
+from sosrl.experiment import TrainConfig
 from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.modules.policy import ACTION_VALUE, CHOSEN_ACTION_VALUE, TensorOutModule
-from sosrl.trainers.config import TrainConfig
 from sosrl.trainers.replay import gather_rows, unpack_transitions
 
 T = TypeVar("T")

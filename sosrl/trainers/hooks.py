@@ -21,11 +21,11 @@ from typing import Any
 
 import torch
 
-from sosrl.envs.registry import get_task, make_env
-from sosrl.evaluation.play import EpisodeResult, greedy_test
-from sosrl.evaluation.transfer import network_sets, transfer_test
+from sosrl.envs.registry import get_task
+from sosrl.experiment import ExperimentConfig
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.trainers.config import ExperimentConfig, episode_env, greedy_env
+from sosrl.rollouts.protocol import cpu_copy, greedy_test_of, transfer_tests
+from sosrl.rollouts.transfer import network_sets
 
 
 @dataclass
@@ -44,23 +44,6 @@ class HookContext:
 
 
 EvalHook = Callable[[HookContext], dict[str, float]]
-
-
-def greedy_test_of(
-    cfg: ExperimentConfig, networks: BatchedDuelingQNet, seed: int, device: str = "cpu"
-) -> EpisodeResult:
-    """The greedy test (SPEC §4) of ``networks`` (``R × N``, on ``device``): one episode of
-    each run's team in a world of its own, the worlds' start seeded by ``seed``, its time limit
-    ``train.greedy_max_steps`` env steps where that is set (:func:`greedy_env`)."""
-    env_cfg = greedy_env(cfg)
-    env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, env_cfg, device=device, seed=seed)
-    return greedy_test(env, networks, env_cfg.max_steps)
-
-
-def cpu_copy(net: BatchedDuelingQNet) -> BatchedDuelingQNet:
-    """A CPU copy of ``net``: ``Module.to`` moves in place, and the trainer's networks must stay
-    where they are (the loss and the optimizer hold the same tensors)."""
-    return net.select(torch.arange(net.n_networks).reshape(net.n_runs, net.n_agents)).cpu()
 
 
 class GreedyScoreHook:
@@ -104,20 +87,10 @@ class TransferHook:
         out: dict[str, float] = {f"{prefix}/sets": float(len(runs))}
         if not runs:  # no run's networks qualify yet: nothing is measured, not a score of 0
             return out
-        for n in self.team_sizes:
-            env_cfg = episode_env(cfg, n)  # the time limit of a team of n
-            r = transfer_test(
-                cfg.task,
-                env_cfg,
-                nets,
-                runs,
-                n,
-                self.episodes,
-                self.noise,
-                env_cfg.max_steps,
-                seed=self.seed,
-            )
-            out[f"{prefix}/ts{n:02d}"] = r.mean
+        played = transfer_tests(
+            cfg, nets, runs, self.team_sizes, [self.noise], self.episodes, seed=self.seed
+        )
+        out.update({f"{prefix}/ts{r.tested:02d}": r.mean for r in played})
         return out
 
 

@@ -24,13 +24,14 @@ from pathlib import Path
 
 import torch
 
-from sosrl.evaluation.play import EpisodeResult
+from sosrl.experiment import ExperimentConfig
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.progress import progress_bar
+from sosrl.rollouts.episode import EpisodeResult
+from sosrl.rollouts.protocol import greedy_test_of
 from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
-from sosrl.trainers.config import ExperimentConfig
 from sosrl.trainers.episodes import EpisodeLog
-from sosrl.trainers.hooks import EvalHook, HookContext, greedy_test_of, run_hooks, stock_hooks
+from sosrl.trainers.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.trainers.learner import Learner, build_learner, snapshot
 from sosrl.trainers.pack import Pack
 from sosrl.trainers.scalars import log_scalars, mean_q

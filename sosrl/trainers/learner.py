@@ -18,6 +18,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import DQNLoss, HardUpdate
 
 from sosrl.envs.registry import make_env
+from sosrl.experiment import ExperimentConfig, episode_env, in_env_steps
 from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.modules.policy import exploration, exploring_policy, q_actor, q_net_for_env
@@ -27,7 +28,6 @@ from sosrl.trainers.components import (
     make_target_updater,
     make_update,
 )
-from sosrl.trainers.config import ExperimentConfig, episode_env, in_env_steps
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.pack import Pack
 from sosrl.trainers.replay import PerNetworkReplayBuffer, transition_width

@@ -18,7 +18,7 @@ import torch
 
 from sosrl.config import ConfigError
 from sosrl.envs.registry import make_env
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.experiment import ExperimentConfig
 from sosrl.trainers.replay import transition_width
 
 FLOAT = 4

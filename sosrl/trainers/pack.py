@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from sosrl.experiment import ExperimentConfig, episode_env, unplaced
 from sosrl.streams import run_seeds
-from sosrl.trainers.config import ExperimentConfig, episode_env
 
 
 def can_pack(cfg: ExperimentConfig) -> bool:
@@ -38,7 +38,7 @@ def pack_key(cfg: ExperimentConfig) -> ExperimentConfig:
     defaults = type(env)()
     same_env = dataclasses.replace(env, **{f: getattr(defaults, f) for f in type(env).PER_WORLD})
     # The greedy test's cap changes no step of the training: each cell's own test applies it.
-    train = dataclasses.replace(cfg.train, out_dir="", name="", greedy_max_steps=0)
+    train = dataclasses.replace(unplaced(cfg).train, greedy_max_steps=0)
     return dataclasses.replace(cfg, seed=0, env=same_env, train=train)
 
 
@@ -103,7 +103,7 @@ class Pack:
 
     def world_configs(self) -> list[Any]:
         """Every world's env config, cell after cell (the env's ``per_world``; the time limit
-        in env steps, :func:`~sosrl.trainers.config.episode_env`)."""
+        in env steps, :func:`~sosrl.experiment.episode_env`)."""
         return [episode_env(c) for c in self.cells for _ in range(c.train.runs)]
 
 

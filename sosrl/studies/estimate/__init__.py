@@ -30,9 +30,9 @@ have work left — and then each training is priced:
   interpolated in log R), and :data:`COMPILE_SECONDS` are added to every training.
 * **Tests.** Every test episode batch — the greedy test that ends a training, the evaluation
   hooks (``train.eval_every``), and the study's ``eval`` section (noise levels × team sizes,
-  the network sets split into batches as :func:`~sosrl.evaluation.transfer.transfer_test`
+  the network sets split into batches as :func:`~sosrl.rollouts.transfer.transfer_test`
   splits them) — is priced at its step cap (a batch plays until its slowest episode ends) with
-  a per-step time measured by :func:`~sosrl.evaluation.play.play` on an env of the same worlds
+  a per-step time measured by :func:`~sosrl.rollouts.episode.play` on an env of the same worlds
   and agents, plus the env's build and reset: an upper bound. So is the number of network
   sets, ``min(eval.sets, runs)`` (box-pushing tests only the runs that passed their greedy
   test).

@@ -7,7 +7,7 @@
   update, each phase timed by :class:`~sosrl.bench.breakdown.PhaseClock`: the acting part and
   the update apart; also how its episodes ended and how far its RSS grew.
 * **A test batch**: an env of the batch's worlds and agents with as many networks as a deployed
-  team's, played by :func:`~sosrl.evaluation.play.play` for :data:`TEST_STEPS` steps.
+  team's, played by :func:`~sosrl.rollouts.episode.play` for :data:`TEST_STEPS` steps.
 * **A trajectory picture**: a box trace of a test calibration drawn.
 
 :class:`Calibrator` keeps each by what decides its cost, so that packs and batches alike are
@@ -32,9 +32,9 @@ import torch
 from sosrl.bench.breakdown import PhaseClock
 from sosrl.envs.registry import get_task, make_env
 from sosrl.envs.step import Outcome
-from sosrl.evaluation.play import play
+from sosrl.experiment import ExperimentConfig
 from sosrl.modules.policy import q_net_for_env
-from sosrl.trainers.config import ExperimentConfig
+from sosrl.rollouts.episode import play
 from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
 from sosrl.trainers.memory import REPLAY_COPIES, memory_parts

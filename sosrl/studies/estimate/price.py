@@ -17,15 +17,16 @@ from pathlib import Path
 from typing import Any
 
 from sosrl.envs.registry import make_env
-from sosrl.evaluation.transfer import sets_per_batch_for
+from sosrl.experiment import ExperimentConfig, episode_env, greedy_env
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.rundir.evaluate import EvalConfig, transfer_env
-from sosrl.rundir.layout import EVAL, EVAL_TABLE, SUMMARY
+from sosrl.rollouts.protocol import transfer_env
+from sosrl.rollouts.transfer import sets_per_batch_for
+from sosrl.rundir.evaluate import EvalConfig
 from sosrl.studies.config import Cell
 from sosrl.studies.estimate.calibrate import Calibrator
 from sosrl.studies.estimate.schedule import Slot, Workers
+from sosrl.studies.layout import cell_dir, evaluated, trained
 from sosrl.studies.units import Unit, cell_cost
-from sosrl.trainers.config import ExperimentConfig, episode_env, greedy_env
 from sosrl.trainers.memory import bytes_per_run
 
 COMPILED_SPEEDUP: dict[str, tuple[tuple[int, float], ...]] = {
@@ -169,8 +170,7 @@ class Pricer:
         cfg, slowdown, base = unit[0].config, self.slowdown, self.base
         tc = cfg.train
         runs = sum(c.config.train.runs for c in unit)
-        home = study_dir / "cells"
-        training = [c for c in unit if not (home / c.id / SUMMARY).is_file()]
+        training = [c for c in unit if not trained(cell_dir(study_dir, c.id))]
         cal, cached = self.cal.training([c.config for c in training]) if training else (None, False)
         seen = {}  # each cell still to train: its calibration episodes' length and endings
         if cal is not None:
@@ -207,7 +207,7 @@ class Pricer:
                 greedy_s, grown = self.greedy(c.config, ct.device)
                 e.eval_s += greedy_s
                 peak = max(peak, base + grown)
-            if not (home / c.id / EVAL / f"{EVAL_TABLE}.json").is_file():
+            if not evaluated(cell_dir(study_dir, c.id)):
                 seconds, grown = self.evaluation(c.config)
                 e.eval_s += seconds
                 peak = max(peak, base + grown)

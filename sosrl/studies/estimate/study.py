@@ -11,9 +11,10 @@ from sosrl.studies.estimate.calibrate import Calibrator, rss_bytes
 from sosrl.studies.estimate.price import Pricer, StudyEstimate
 from sosrl.studies.estimate.schedule import Workers, end_of, peak_at_once, schedule
 from sosrl.studies.estimate.table import study_notes
+from sosrl.studies.layout import cell_dir, cell_state
 from sosrl.studies.runner import check_local, planned
 from sosrl.studies.status import study_status
-from sosrl.studies.units import cell_state, plan_trainings
+from sosrl.studies.units import plan_trainings
 
 
 def estimate_study(
@@ -40,7 +41,7 @@ def estimate_study(
     study_dir, cells = planned(study, scale, overrides, out)
     spec = study.at(scale)[2]
     units, _ = plan_trainings(study_dir, cells, pack, pack_max, workers.slots, workers.slot_bytes)
-    states = {c.id: cell_state(study_dir / "cells" / c.id) for c in cells}
+    states = {c.id: cell_state(cell_dir(study_dir, c.id)) for c in cells}
     todo = [u for u in units if any(states[c.id] != "done" for c in u)]
     done_steps = _steps_done(study_dir, cells)
     slowdown = 1.0

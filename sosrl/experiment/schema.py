@@ -113,7 +113,7 @@ class TrainConfig:
     eval_video: bool = False
     """At each evaluation hook, the greedy episode of the run of the best greedy score now as a
     TensorBoard video (``eval/greedy_episode``) in the run directory's log
-    (:class:`sosrl.evaluation.recording.VideoHook`); needs moviepy < 2 (the ``video`` extra)."""
+    (:class:`sosrl.viewing.video.VideoHook`); needs moviepy < 2 (the ``video`` extra)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
     out_dir: str = "runs"
@@ -121,20 +121,15 @@ class TrainConfig:
     name: str = ""
     """Run directory name; default ``<task>-N<n_agents>-s<seed>-<date>-<time>``."""
 
+    def _at_least(self, minimum: int, fields: tuple[str, ...], p: str) -> None:
+        for field in fields:
+            value = getattr(self, field)
+            check(value >= minimum, f"{p}{field}", value, f"must be an integer >= {minimum}")
+
     def validate(self, prefix: str = "") -> None:
         p = f"{prefix}." if prefix else ""
-        for field in (
-            "runs",
-            "episodes",
-            "buffer_size",
-            "batch_size",
-            "eps_steps",
-            "target_update",
-            "learn_every",
-            "log_every",
-        ):
-            value = getattr(self, field)
-            check(value >= 1, f"{p}{field}", value, "must be an integer >= 1")
+        counts = ("runs", "episodes", "buffer_size", "batch_size", "eps_steps", "target_update")
+        self._at_least(1, (*counts, "learn_every", "log_every"), p)
         check(
             len(self.hidden) >= 1 and min(self.hidden) >= 1,
             f"{p}hidden",
@@ -160,19 +155,10 @@ class TrainConfig:
             f"must not exceed eps_init ({self.eps_init}): ε anneals downwards",
         )
         check_device(self.device, f"{p}device")
-        for field in (
-            "env_steps",
-            "learning_starts",
-            "greedy_max_steps",
-            "checkpoint_every",
-            "eval_every",
-        ):
-            value = getattr(self, field)
-            check(value >= 0, f"{p}{field}", value, "must be an integer >= 0")
+        zero_or_more = ("env_steps", "learning_starts", "greedy_max_steps", "checkpoint_every")
+        self._at_least(0, (*zero_or_more, "eval_every"), p)
         # The evaluation hooks' settings fail here, not at their first call hours into training.
-        for field in ("eval_sets", "eval_episodes"):
-            value = getattr(self, field)
-            check(value >= 1, f"{p}{field}", value, "must be an integer >= 1")
+        self._at_least(1, ("eval_sets", "eval_episodes"), p)
         noise = self.eval_noise
         check(0.0 <= noise <= 1.0, f"{p}eval_noise", noise, "must lie in [0, 1]")
         check(
@@ -236,3 +222,10 @@ def greedy_env(cfg: ExperimentConfig) -> Any:
     env_cfg = episode_env(cfg)
     cap = cfg.train.greedy_max_steps
     return dataclasses.replace(env_cfg, max_steps=cap) if cap else env_cfg
+
+
+def unplaced(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` without where its run lies (``train.out_dir`` and ``train.name`` blanked): two
+    configs equal under this train the same networks, wherever their run directories are (a
+    study reached by another spelling of ``--out``, or moved; the cells of a pack)."""
+    return dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, out_dir="", name=""))

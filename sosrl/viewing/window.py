@@ -1,4 +1,4 @@
-"""A pygame window that plays a :class:`~sosrl.evaluation.recording.Recording` at its pace.
+"""A pygame window that plays a :class:`~sosrl.viewing.recording.Recording` at its pace.
 
 Keys: space pauses and resumes; → steps one frame while paused; n goes to the next episode;
 r restarts the episode; s shows or hides the sensor's lit sectors; q or Esc quits. An overlay
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sosrl.envs.drawing import pygame_module
-from sosrl.evaluation.recording import Recording
+from sosrl.viewing.recording import Recording
 
 
 @dataclass

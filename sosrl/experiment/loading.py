@@ -1,5 +1,5 @@
 """How presets, YAML files and overrides make the config of a sosrl job,
-:class:`~sosrl.trainers.config.ExperimentConfig`.
+:class:`~sosrl.experiment.schema.ExperimentConfig`.
 
 A config source is a preset name (a file ``configs/NAME.yaml`` shipped with sosrl) or a path to
 a YAML file; ``key.sub=value`` overrides apply on top. The ``env`` section's schema is chosen by
@@ -21,20 +21,7 @@ from typing import Any
 
 from sosrl.config import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
 from sosrl.envs.registry import TASKS, get_task
-from sosrl.trainers.config import ExperimentConfig, TrainConfig
-
-__all__ = [
-    "ExperimentConfig",
-    "TrainConfig",
-    "build",
-    "load_config",
-    "load_configs",
-    "preset_dir",
-    "presets",
-    "read_source",
-    "resolved",
-    "values_name",
-]
+from sosrl.experiment.schema import ExperimentConfig
 
 
 def preset_dir() -> Path:
@@ -42,7 +29,7 @@ def preset_dir() -> Path:
     packaged = resources.files("sosrl") / "_configs"
     if packaged.is_dir():
         return Path(str(packaged))
-    return Path(__file__).resolve().parent.parent / "configs"
+    return Path(__file__).resolve().parents[2] / "configs"
 
 
 def presets() -> list[str]:
@@ -51,12 +38,13 @@ def presets() -> list[str]:
 
 
 def read_source(source: str) -> dict[str, Any]:
-    """Plain data of a preset name or a YAML path."""
+    """Plain data of a preset name or a YAML path (a file with nothing in it is refused, as
+    an empty study file is: a config given is meant to say something)."""
     path = Path(source)
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
             raise ConfigError("config", source, "no such config file")
-        return load_yaml(path)
+        return load_yaml(path, empty_ok=False)
     preset = preset_dir() / f"{source}.yaml"
     if not preset.is_file():
         raise ConfigError("config", source, f"not a YAML file nor a preset; presets: {presets()}")

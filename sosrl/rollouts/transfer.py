@@ -1,7 +1,7 @@
 """Noise-injected tests across team sizes (SPEC §4, "Scalability / robustness").
 
 Networks trained with ``#Tr`` agents are deployed as teams of ``#Ts`` agents (see
-:mod:`~sosrl.evaluation.deployment`) and tested at a noise level p. For each network set (one
+:mod:`~sosrl.rollouts.deployment`) and tested at a noise level p. For each network set (one
 trained run) ``episodes`` test episodes are played, each with its own draw of the team; all
 episodes of all sets run as one batched env. A set's score is the mean episode score (box-pushing:
 % of successful episodes); the result is the mean ± SEM over sets.
@@ -19,9 +19,9 @@ from typing import Any
 import torch
 
 from sosrl.envs.registry import get_task, make_env
-from sosrl.evaluation.deployment import draw_teams
-from sosrl.evaluation.play import play
 from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.rollouts.deployment import draw_teams
+from sosrl.rollouts.episode import play
 from sosrl.statistics import standard_error
 
 MAX_DEPLOYED_PARAMETERS = 64_000_000

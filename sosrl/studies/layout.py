@@ -1,0 +1,129 @@
+"""A study directory on disk: its names, a cell's state, and the records its tasks keep.
+
+As :mod:`sosrl.rundir.layout` is for one run, this module is for a study (docs/studies.md)::
+
+    <name>-<scale>/
+      study.yaml                  the study, scale and overrides it was started with
+      cells/<cell id>/            each cell's run directory (sosrl.rundir), with
+        cell.yaml                   its grid values,
+        task.yaml                   where and in how many seconds its last task worked on it,
+        error.txt                   the traceback of its last failed task (gone once done),
+        cell.lock                   the lease of the task on it (sosrl.studies.lease)
+      packs/pack-<hash>/          the training of cells trained as one: pack.yaml, checkpoint
+
+Everything else in the package finds these places through the functions here, never by
+spelling a name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sosrl.experiment import ExperimentConfig
+from sosrl.files import write_text
+from sosrl.rundir.layout import (
+    CHECKPOINT,
+    CONFIG,
+    EVAL,
+    EVAL_TABLE,
+    PACK_RECORD,
+    SUMMARY,
+    write_pack_record,
+)
+from sosrl.rundir.read import read_eval_table, read_summary
+
+STUDY_RECORD = "study.yaml"
+"""In a study directory: the study, scale and overrides it was started with."""
+CELLS = "cells"
+"""The folder of the cells' run directories."""
+PACKS = "packs"
+"""The folder of the packs' directories (cells trained as one)."""
+CELL_VALUES = "cell.yaml"
+"""In each cell's run directory: the cell's grid values."""
+TASK_RECORD = "task.yaml"
+"""In a cell's run directory: where and in how many seconds its last task worked on it."""
+ERROR_RECORD = "error.txt"
+"""In a cell's run directory: the traceback of its last failed task (gone once it is done)."""
+
+
+def cell_dir(study_dir: Path, cell_id: str) -> Path:
+    """The run directory of the cell ``cell_id``."""
+    return study_dir / CELLS / cell_id
+
+
+def cell_dirs(study_dir: Path) -> list[Path]:
+    """Every cell directory the study holds now, sorted by name."""
+    return sorted(p for p in (study_dir / CELLS).glob("*") if p.is_dir())
+
+
+def pack_dir(study_dir: Path, name: str) -> Path:
+    """The directory of the pack ``name`` (:func:`sosrl.studies.units.pack_id`)."""
+    return study_dir / PACKS / name
+
+
+def pack_dirs(study_dir: Path) -> list[Path]:
+    """Every pack directory the study holds now, sorted by name (with a ``pack.yaml`` or
+    not: a pack killed before it wrote one is a folder all the same)."""
+    return sorted(p for p in (study_dir / PACKS).glob("*") if p.is_dir())
+
+
+def recorded_packs(study_dir: Path) -> list[Path]:
+    """The pack directories that hold a ``pack.yaml``, sorted by name."""
+    return [d for d in pack_dirs(study_dir) if (d / PACK_RECORD).is_file()]
+
+
+def record_pack(study_dir: Path, home: Path, cell_ids: Sequence[str]) -> None:
+    """Write ``home``'s ``pack.yaml``: it trains the cells ``cell_ids`` (their run
+    directories, relative to ``home``)."""
+    write_pack_record(home, [str(Path("..", "..", CELLS, i)) for i in cell_ids])
+
+
+def trained(run_dir: Path) -> bool:
+    """Whether the cell's training is done (its ``summary.json`` is written)."""
+    return (run_dir / SUMMARY).is_file()
+
+
+def evaluated(run_dir: Path) -> bool:
+    """Whether the cell's evaluation is done (its ``eval/results.json`` is written)."""
+    return (run_dir / EVAL / f"{EVAL_TABLE}.json").is_file()
+
+
+def cell_state(run_dir: Path) -> str:
+    """``done``, ``resumable``, ``started`` (a config but no checkpoint) or ``new`` (nothing
+    but the cell's grid values)."""
+    if trained(run_dir) and evaluated(run_dir):
+        return "done"
+    if (run_dir / CHECKPOINT).is_file() and (run_dir / CONFIG).is_file():
+        return "resumable"
+    if (run_dir / CONFIG).is_file():
+        return "started"
+    return "new"
+
+
+def cell_summary(run_dir: Path, cfg: ExperimentConfig | None = None) -> dict[str, Any]:
+    """A trained cell's ``summary.json``, checked (:func:`sosrl.rundir.read.read_summary`)."""
+    return read_summary(run_dir / SUMMARY, cfg)
+
+
+def greedy_score(run_dir: Path) -> float:
+    """A finished cell's greedy score, from its evaluation table's first row."""
+    return float(read_eval_table(run_dir)[0]["score_mean"])
+
+
+def write_task_record(run_dir: Path, host: str, pid: int, seconds: float, resumed: bool) -> None:
+    """Record the task that worked on the cell: its host and process, its seconds of work on
+    this cell, and whether it resumed from a checkpoint."""
+    record = {"host": host, "pid": pid, "seconds": round(seconds, 3), "resumed": resumed}
+    write_text(run_dir / TASK_RECORD, yaml.safe_dump(record))
+
+
+def task_seconds(run_dir: Path) -> float:
+    """The seconds of training a finished cell took (``task.yaml``; 0 without)."""
+    try:
+        return float(yaml.safe_load((run_dir / TASK_RECORD).read_text())["seconds"])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return 0.0
