@@ -277,6 +277,37 @@ def test_an_ablation_study_runs_reports_its_status_and_its_table(ablation_study,
     assert "ablation.csv" in text
 
 
+def test_a_report_of_chosen_cells_keeps_those_and_takes_the_first_kept_variant_as_reference(
+    ablation_study, capsys
+):
+    _, study_dir = ablation_study
+    assert (
+        main(["report", str(study_dir), "--only", "variant=cheap_goal", "--only", "n_agents=2"])
+        == 0
+    )
+    report = study_dir / "report-variant=cheap_goal-n_agents=2"
+    _, cells = read_csv(report / "cells.csv")
+    assert [c["cell"] for c in cells] == ["variant=cheap_goal,n_agents=2"]
+    _, rows = read_csv(report / "ablation.csv")
+    assert [r["variant"] for r in rows] == ["cheap_goal"] and float(
+        rows[0]["n_agents=2:change"]
+    ) == 0
+    _, whole = read_csv(study_dir / "report" / "cells.csv")
+    kept = next(c for c in whole if c["cell"] == "variant=cheap_goal,n_agents=2")
+    assert cells[0]["greedy_score"] == kept["greedy_score"]  # the same cell, read alike
+    before = sorted(p.name for p in study_dir.iterdir())
+    for only, reason in [
+        ("variant=nope", "no cell has variant=nope"),
+        ("w_f=1", "w_f is not a grid key of this study"),
+        ("variant", "must be KEY=VALUE[,VALUE...]"),
+    ]:
+        capsys.readouterr()
+        assert main(["report", str(study_dir), "--only", only]) == 2
+        err = capsys.readouterr().err
+        assert f"--only: {reason}" in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in study_dir.iterdir()) == before  # no folder made
+
+
 # --- the table and the figure on their own -----------------------------------------------------
 
 

@@ -16,9 +16,17 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         "with a bootstrap interval, and report.md, into STUDY_DIR/report.",
     )
     p.add_argument("study_dir", metavar="STUDY_DIR")
+    p.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="report only the cells with one of these values of a grid key (repeatable), "
+        "into STUDY_DIR/report-KEY=V1,V2: e.g. --only variant=full,text",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    out = make_report(Path(args.study_dir))
+    out = make_report(Path(args.study_dir), args.only)
     print(f"report: {out / 'report.md'}")
     return 0

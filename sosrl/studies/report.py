@@ -27,6 +27,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from sosrl.config import ConfigError
 from sosrl.files import atomic_write, make_folder, write_json, write_table, write_text
 from sosrl.rundir.layout import TRAJECTORY
 from sosrl.statistics import best_sizes, final_mean, magic_team_size, standard_error
@@ -34,13 +35,21 @@ from sosrl.studies import ablation, figures
 from sosrl.studies.cells import CellData, read_study
 
 
-def make_report(study_dir: Path) -> Path:
-    """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder."""
+def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
+    """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder.
+
+    ``only``: ``KEY=V1,V2,...`` selections (:func:`parse_only`): the report of the cells with
+    one of those values of each key named, into ``study_dir/report-KEY=V1,V2,...`` (e.g.
+    ``variant=full,text``: two variants of an ablation side by side)."""
     record, cells = read_study(study_dir)
     grid = ablation.study_grid(record)  # None unless the grid has named variants
-    if grid is not None:  # the variants in the study's order, not the folders'
+    chosen = parse_only(only, cells)
+    cells = [c for c in cells if _chosen(c.values, chosen)]
+    if grid is not None:
+        grid = {k: tuple(v for v in vs if _chosen({k: v}, chosen)) for k, vs in grid.items()}
+        # the variants in the study's order, not the folders'
         cells = ablation.in_variant_order(cells, grid[ablation.VARIANT])
-    out = study_dir / "report"
+    out = study_dir / "-".join(["report", *only])
     make_folder(out)
     rows = cell_rows(cells)
     table, shown_groups = ablation.ablation_rows(grid, rows) if grid is not None else ([], [])
@@ -52,7 +61,8 @@ def make_report(study_dir: Path) -> Path:
         picture = (best.run_dir / TRAJECTORY).read_bytes()
         atomic_write(out / TRAJECTORY, lambda f: f.write(picture))
         trajectory = (TRAJECTORY, f"Greedy trajectory ({best.id})")
-    shown = _save_figures(study_dir, out, draw(cells, rows, transfer, magic), trajectory)
+    tb = study_dir / "tb" / (out.name if only else "")
+    shown = _save_figures(tb, out, draw(cells, rows, transfer, magic), trajectory)
     write_table(rows, out / "cells")
     if transfer:
         write_table(transfer, out / "transfer")
@@ -65,6 +75,33 @@ def make_report(study_dir: Path) -> Path:
     )
     write_text(out / "report.md", text)
     return out
+
+
+def parse_only(only: Sequence[str], cells: Sequence[CellData]) -> dict[str, set[str]]:
+    """The values kept of each grid key named in ``only`` (``KEY=V1,V2,...`` each), compared
+    as written in the cells' folder names; refused in one line naming the selection when its
+    key is no grid key of the study or a value is held by no cell."""
+    chosen: dict[str, set[str]] = {}
+    keys = set(cells[0].values) if cells else set()
+    for text in only:
+        key, sep, values = text.partition("=")
+        wanted = [v for v in values.split(",") if v]
+        if not sep or not wanted:
+            raise ConfigError("--only", text, "must be KEY=VALUE[,VALUE...]")
+        if key not in keys:
+            raise ConfigError(
+                "--only", text, f"{key} is not a grid key of this study {sorted(keys)}"
+            )
+        held = {str(c.values[key]) for c in cells}
+        missing = [v for v in wanted if v not in held]
+        if missing:
+            raise ConfigError("--only", text, f"no cell has {key}={missing[0]} ({sorted(held)})")
+        chosen[key] = set(wanted)
+    return chosen
+
+
+def _chosen(values: dict[str, Any], chosen: dict[str, set[str]]) -> bool:
+    return all(str(values[k]) in vs for k, vs in chosen.items() if k in values)
 
 
 def cell_rows(cells: Sequence[CellData]) -> list[dict[str, Any]]:
@@ -162,15 +199,15 @@ def draw(
 
 
 def _save_figures(
-    study_dir: Path, out: Path, drawn, trajectory: tuple[str, str] | None
+    tb: Path, out: Path, drawn, trajectory: tuple[str, str] | None
 ) -> list[tuple[str, str]]:
-    """Save each figure as PNG into ``out`` and into the study's TensorBoard, with the
+    """Save each figure as PNG into ``out`` and into the TensorBoard log ``tb``, with the
     ``trajectory`` picture already in ``out`` (its file name and caption) when there is one;
     returns the ``(file name, caption)`` of each picture, in order."""
     from torch.utils.tensorboard import SummaryWriter
 
     shown = []
-    with SummaryWriter(str(study_dir / "tb")) as writer:
+    with SummaryWriter(str(tb)) as writer:
         for name, caption, fig in drawn:
             fig.tight_layout()
             atomic_write(out / name, lambda f, fig=fig: fig.savefig(f, format="png", dpi=110))
