@@ -311,6 +311,26 @@ def test_a_report_of_chosen_cells_keeps_those_and_takes_the_first_kept_variant_a
 # --- the table and the figure on their own -----------------------------------------------------
 
 
+def test_the_reports_transfer_table_names_each_rows_cell_in_the_studys_order():
+    from sosrl.studies.report import markdown as report_markdown
+
+    def row(cell, n, p, score):
+        return {"cell": cell, "trained": n, "tested": n, "noise": p, "sets": 2, "episodes": 3,
+                "score_mean": score, "score_sem": 1.0}  # fmt: skip
+
+    record = {"study": {"name": "abl"}, "scale": "quick"}
+    transfer = [
+        row("variant=full,n_agents=2", 2, 0.1, 50.0),
+        row("variant=alt,n_agents=2", 2, 0.1, 70.0),
+    ]
+    lines = report_markdown(record, [], transfer, {}, [], []).splitlines()
+    table = lines[lines.index("| cell | #Tr | #Ts | p | sets × episodes | score | SEM |") + 2 :][:2]
+    assert table == [
+        "| variant=full,n_agents=2 | 2 | 2 | 0.1 | 2 × 3 | 50.0 | 1.0 |",
+        "| variant=alt,n_agents=2 | 2 | 2 | 0.1 | 2 × 3 | 70.0 | 1.0 |",
+    ]
+
+
 def test_the_ablation_table_takes_the_first_variant_as_reference():
     grid = {"n_agents": (2, 4), "variant": ("base", "alt")}
     rows = [

@@ -275,12 +275,14 @@ def markdown(
             "",
             "## Transfer",
             "",
-            "| #Tr | #Ts | p | sets × episodes | score | SEM |",
-            "|---:|---:|---:|---|---:|---:|",
+            "| cell | #Tr | #Ts | p | sets × episodes | score | SEM |",
+            "|---|---:|---:|---:|---|---:|---:|",
         ]
-        for r in sorted(transfer, key=lambda r: (r["noise"], r["trained"], r["tested"])):
+        # The cells in the study's order (an ablation's variants apart), each's sizes in order.
+        order = {cell: i for i, cell in enumerate(dict.fromkeys(r["cell"] for r in transfer))}
+        for r in sorted(transfer, key=lambda r: (r["noise"], order[r["cell"]], r["tested"])):
             lines.append(
-                f"| {r['trained']} | {r['tested']} | {r['noise']} | "
+                f"| {r['cell']} | {r['trained']} | {r['tested']} | {r['noise']} | "
                 f"{r['sets']} × {r['episodes']} | {r['score_mean']:.1f} | "
                 f"{r['score_sem']:.1f} |"
             )
