@@ -455,3 +455,24 @@ def test_checkpoints_keep_the_evaluation_history(tmp_path):
         check_belongs(
             tmp_path / "c.pt", [load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=3"])]
         )
+
+
+def test_a_compiled_training_starts_from_fresh_compiler_caches(monkeypatch):
+    """A process that trains many cells (a study's worker) must not carry dynamo's caches
+    from one training into the next: past its recompile limit the later cells would train
+    eagerly, and a cell's numbers would depend on the cells before it."""
+    import sosrl.trainers.iql as iql
+
+    calls = []
+    monkeypatch.setattr(torch.compiler, "reset", lambda: calls.append("reset"))
+
+    def stop(pack):
+        calls.append("build")
+        raise RuntimeError("stop before training")
+
+    monkeypatch.setattr(iql, "build_learner", stop)
+    for compiled in (False, True):
+        cfg = load_config("box_pushing", [*EASY, f"train.compile={compiled}"])
+        with pytest.raises(RuntimeError, match="stop before training"):
+            iql.train(cfg)
+    assert calls == ["build", "reset", "build"]  # eager: nothing reset; compiled: reset first

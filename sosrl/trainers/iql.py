@@ -109,6 +109,12 @@ def train_pack(
     hooks_of = [[*stock_hooks(c), *hooks] for c in cells]
     loggers = list(loggers) if loggers is not None else [None] * len(cells)
     perf_logger = pack_logger if pack_logger is not None else loggers[0]
+    if tc.compile:
+        # Each training compiles afresh. Dynamo's caches outlive a training, and a process
+        # that trains many cells one after another (a study's worker) would reach its
+        # recompile limit (8 an env function) after a few env configs and train the later
+        # cells eagerly: a cell's numbers would depend on the cells before it in the process.
+        torch.compiler.reset()
     learner = build_learner(pack)
     if resume:
         if checkpoint is None:
