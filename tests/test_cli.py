@@ -410,3 +410,16 @@ def test_an_unknown_option_anywhere_is_still_refused(capsys):
         parse(["train", "n_agents=3", "--threds", "2"])
     assert stop.value.code == 2
     assert "unrecognized arguments: --threds" in capsys.readouterr().err
+
+
+def test_a_config_file_whose_path_holds_an_equals_sign_is_the_source_not_an_override(tmp_path):
+    from sosrl.cli.common import split_config_args
+
+    cell = tmp_path / "cells" / "n_agents=3"  # a study cell's run directory
+    cell.mkdir(parents=True)
+    (cell / "config.yaml").write_text("n_agents: 3\n")
+    path = str(cell / "config.yaml")
+    assert split_config_args([path, "seed=2"]) == (path, ["seed=2"])
+    relative = "cells/n_agents=3/config.yaml"  # a path, even before it is checked to exist
+    assert split_config_args([relative]) == (relative, [])
+    assert split_config_args(["n_agents=3", "seed=2"]) == ("box_pushing", ["n_agents=3", "seed=2"])

@@ -30,14 +30,22 @@ def add_config_arguments(p: argparse.ArgumentParser, default: str = DEFAULT_PRES
 
 
 def split_config_args(items: list[str], default: str = DEFAULT_PRESET) -> tuple[str, list[str]]:
-    """``[SOURCE] [key=value ...]`` as the source (``default`` when none) and the overrides."""
+    """``[SOURCE] [key=value ...]`` as the source (``default`` when none) and the overrides.
+    The first item is the source when it is no ``key=value``: it has no ``=``, or what comes
+    before its first ``=`` is no dotted key but a path (a study cell's
+    ``cells/n_agents=10/config.yaml``)."""
     source, overrides = default, list(items)
-    if overrides and "=" not in overrides[0]:
+    if overrides and _is_source(overrides[0]):
         source = overrides.pop(0)
     for item in overrides:
         if "=" not in item:
             raise ConfigError(item, item, "expected key=value after the config source")
     return source, overrides
+
+
+def _is_source(item: str) -> bool:
+    key = item.partition("=")[0]
+    return "=" not in item or "/" in key or os.sep in key or Path(item).is_file()
 
 
 def config_from_args(items: list[str], default: str = DEFAULT_PRESET) -> ExperimentConfig:
