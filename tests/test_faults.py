@@ -384,3 +384,56 @@ def test_two_identical_trainings_write_byte_identical_checkpoints(tmp_path, refe
     assert main(train_argv(tmp_path, "again")) == 0
     again = (tmp_path / "again" / "checkpoint.pt").read_bytes()
     assert again == (reference / "checkpoint.pt").read_bytes()
+
+
+CHATTY = ["train.log_every=1", "train.checkpoint_every=0", "train.eval_every=0"]
+"""A TensorBoard scalar every env step and no checkpoint before the end: the log is the first
+file that a small disk refuses."""
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_full_disk_that_the_tensorboard_log_meets_first_fails_in_one_line(tmp_path):
+    disk = small_disk(tmp_path)
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    argv = shlex.join(train_argv(disk / "runs", "chatty", *CHATTY, "train.episodes=400"))
+    script = (
+        f"mount -t tmpfs -o size=96k none {disk} && "
+        f"{sys.executable} -m sosrl {argv} 2> {seen}/stderr; "
+        f"echo $? > {seen}/rc; ls -A {disk}/runs > {seen}/left"
+    )
+    code, stderr = in_namespace(script, seen)
+    # TensorBoard's writer thread met it first: no thread's traceback, one line naming the log
+    assert_one_line_write_error(code, stderr, disk / "runs" / "chatty" / "tb")
+    assert "Exception in thread" not in stderr, stderr
+    assert (seen / "left").read_text() == "", stderr  # nothing to resume: nothing left
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_resume_whose_tensorboard_log_meets_a_full_disk_keeps_its_checkpoint(tmp_path):
+    stopped = run_with_fault(
+        tmp_path, train_argv(tmp_path, "stopped"), file="checkpoint.pt", at="2", mode="before"
+    )
+    assert stopped.returncode == -signal.SIGKILL, stopped.stderr  # killed after the first one
+    before = (tmp_path / "stopped" / "checkpoint.pt").read_bytes()
+    config = tmp_path / "stopped" / "config.yaml"  # logging and saving keys may change
+    text = config.read_text()
+    chatty = text.replace("log_every: 10", "log_every: 1").replace(
+        "checkpoint_every: 25", "checkpoint_every: 0"
+    )
+    assert chatty != text
+    config.write_text(chatty)
+    disk = small_disk(tmp_path)
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    used = sum(p.stat().st_size for p in (tmp_path / "stopped").rglob("*") if p.is_file())
+    size = (used + 16 * 1024) // 1024  # the run as it is, and 16 kB for the log to fill
+    script = (
+        f"mount -t tmpfs -o size={size}k none {disk} && cp -a {tmp_path / 'stopped'} {disk}/run && "
+        f"{sys.executable} -m sosrl train --resume {disk}/run --no-progress 2> {seen}/stderr; "
+        f"echo $? > {seen}/rc; cp -a {disk}/run {seen}/run"
+    )
+    code, stderr = in_namespace(script, seen)
+    assert_one_line_write_error(code, stderr, disk / "run" / "tb")
+    assert "Exception in thread" not in stderr, stderr
+    assert (seen / "run" / "checkpoint.pt").read_bytes() == before  # the last one, whole

@@ -12,11 +12,13 @@ pack's checkpoint and its throughput log go to a pack directory of their own.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+from sosrl.errors import WriteError
 from sosrl.experiment import ExperimentConfig
 from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD, remove_leftovers, training_lock
 from sosrl.rundir.outputs import write_outputs
@@ -68,8 +70,8 @@ def train_runs(
         purge = tensorboard_start(checkpoint, resume)
 
         def writer(folder: Path) -> _OpenedOnUse:
-            logs = str(folder / TENSORBOARD)
-            opened = _OpenedOnUse(lambda: SummaryWriter(logs, purge_step=purge))
+            logs = folder / TENSORBOARD
+            opened = _OpenedOnUse(lambda: SummaryWriter(str(logs), purge_step=purge), logs)
             stack.callback(opened.close)
             return opened
 
@@ -109,16 +111,52 @@ def tensorboard_start(checkpoint: str | Path, resume: bool) -> int:
 class _OpenedOnUse:
     """A TensorBoard writer made at its first use: nothing is written into a run's ``tb/``
     before the training has built and its checkpoint has loaded (a checkpoint that does not
-    fit is refused with the directory as it was)."""
+    fit is refused with the directory as it was). A write the file system refuses (a full
+    disk) is a :class:`~sosrl.errors.WriteError` naming the log folder, whichever of the
+    writer's calls meets it."""
 
-    def __init__(self, make: Callable[[], Any]):
-        self._make, self._writer = make, None
+    def __init__(self, make: Callable[[], Any], folder: Path):
+        self._make, self._folder, self._writer = make, folder, None
 
     def __getattr__(self, name: str) -> Any:
         if self._writer is None:
-            self._writer = self._make()
-        return getattr(self._writer, name)
+            _quiet_writer_threads()
+            self._writer = self._refused(self._make)
+        attr = getattr(self._writer, name)
+        if not callable(attr):
+            return attr
+        return lambda *args, **kwargs: self._refused(attr, *args, **kwargs)
+
+    def _refused(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        try:
+            return call(*args, **kwargs)
+        except OSError as err:
+            raise WriteError(self._folder, err) from None
 
     def close(self) -> None:
         if self._writer is not None:
-            self._writer.close()
+            self._refused(self._writer.close)
+
+
+def _quiet_writer_threads() -> None:
+    """Keep TensorBoard's writer threads from printing a refused write. Such a thread stores
+    the ``OSError`` and re-raises it, so Python prints its traceback as the thread ends, while
+    the writer's next call raises the same error in the training's thread, where it becomes
+    the one-line :class:`~sosrl.errors.WriteError`. Installed once a process, in front of
+    whatever hook there is; every other thread's exception is printed as before."""
+    global _quieted
+    if _quieted:
+        return
+    previous = threading.excepthook
+
+    def hook(args: threading.ExceptHookArgs) -> None:
+        writer_thread = type(args.thread).__name__ == "_AsyncWriterThread"
+        if writer_thread and args.exc_type is not None and issubclass(args.exc_type, OSError):
+            return
+        previous(args)
+
+    threading.excepthook = hook
+    _quieted = True
+
+
+_quieted = False
