@@ -334,45 +334,56 @@ def in_namespace(script: str, seen: Path) -> tuple[int, str]:
     return int((seen / "rc").read_text()), (seen / "stderr").read_text()
 
 
-@pytest.mark.slow  # a mount namespace and a training in a subprocess
-def test_a_new_training_whose_first_checkpoint_does_not_fit_fails_in_one_line(tmp_path):
-    disk = small_disk(tmp_path)
-    seen = tmp_path / "seen"
+def train_on_small_disk(tmp_path: Path, size: str, name: str, *extra: str) -> tuple[int, str, str]:
+    """A new training ``name`` into ``runs/`` on a tmpfs of ``size``: its exit status, its
+    stderr, and what it left in ``runs/``."""
+    disk, seen = small_disk(tmp_path), tmp_path / "seen"
     seen.mkdir()
-    argv = shlex.join(train_argv(disk / "runs", "big", *BIG))
+    argv = shlex.join(train_argv(disk / "runs", name, *extra))
     script = (
-        f"mount -t tmpfs -o size=4m none {disk} && "
+        f"mount -t tmpfs -o size={size} none {disk} && "
         f"{sys.executable} -m sosrl {argv} 2> {seen}/stderr; "
         f"echo $? > {seen}/rc; ls -A {disk}/runs > {seen}/left"
     )
-    code, stderr = in_namespace(script, seen)
+    return *in_namespace(script, seen), (seen / "left").read_text()
+
+
+def resume_on_small_disk(tmp_path: Path, run: Path, room: int) -> tuple[int, str, Path]:
+    """``sosrl train --resume`` of a copy of ``run`` on a tmpfs of its size and ``room``
+    bytes more: its exit status, its stderr, and a copy of the run directory it left."""
+    disk, seen = small_disk(tmp_path), tmp_path / "seen"
+    seen.mkdir()
+    used = sum(p.stat().st_size for p in run.rglob("*") if p.is_file())
+    script = (
+        f"mount -t tmpfs -o size={(used + room) // 1024}k none {disk} && "
+        f"cp -a {run} {disk}/run && "
+        f"{sys.executable} -m sosrl train --resume {disk}/run --no-progress 2> {seen}/stderr; "
+        f"echo $? > {seen}/rc; cp -a {disk}/run {seen}/run"
+    )
+    return *in_namespace(script, seen), seen / "run"
+
+
+@pytest.mark.slow  # a mount namespace and a training in a subprocess
+def test_a_new_training_whose_first_checkpoint_does_not_fit_fails_in_one_line(tmp_path):
+    code, stderr, left = train_on_small_disk(tmp_path, "4m", "big", *BIG)
+    disk = tmp_path / "disk"
     assert_one_line_write_error(code, stderr, disk / "runs" / "big" / "checkpoint.pt")
     # Nothing to resume, so nothing is left (no temporary file either): the same command
     # runs again once there is room.
-    assert (seen / "left").read_text() == "", stderr
+    assert left == "", stderr
     assert f"stopped before its first checkpoint: {disk / 'runs' / 'big'} removed" in stderr
 
 
 @pytest.mark.slow  # a mount namespace and a training in a subprocess
 def test_a_resume_whose_next_checkpoint_does_not_fit_fails_in_one_line_and_keeps_it(tmp_path):
-    disk = small_disk(tmp_path)
     stopped = run_with_fault(
         tmp_path, train_argv(tmp_path, "stopped", *BIG), file="checkpoint.pt", at="2", mode="before"
     )
     assert stopped.returncode == -signal.SIGKILL, stopped.stderr  # killed after the first one
     before = (tmp_path / "stopped" / "checkpoint.pt").read_bytes()
-    seen = tmp_path / "seen"
-    seen.mkdir()
     # Room for the run directory and its checkpoint, not for the next checkpoint beside it.
-    size = len(before) * 3 // 2 // 1024
-    script = (
-        f"mount -t tmpfs -o size={size}k none {disk} && cp -a {tmp_path / 'stopped'} {disk}/run && "
-        f"{sys.executable} -m sosrl train --resume {disk}/run --no-progress 2> {seen}/stderr; "
-        f"echo $? > {seen}/rc; cp -a {disk}/run {seen}/run"
-    )
-    code, stderr = in_namespace(script, seen)
-    assert_one_line_write_error(code, stderr, disk / "run" / "checkpoint.pt")
-    run = seen / "run"
+    code, stderr, run = resume_on_small_disk(tmp_path, tmp_path / "stopped", len(before) // 3)
+    assert_one_line_write_error(code, stderr, tmp_path / "disk" / "run" / "checkpoint.pt")
     assert (run / "checkpoint.pt").read_bytes() == before  # the previous one, whole
     assert read_checkpoint(run / "checkpoint.pt")["env_steps"] == 25
     assert not temp_files(run), temp_files(run)
@@ -393,20 +404,13 @@ file that a small disk refuses."""
 
 @pytest.mark.slow  # a mount namespace and a training in a subprocess
 def test_a_full_disk_that_the_tensorboard_log_meets_first_fails_in_one_line(tmp_path):
-    disk = small_disk(tmp_path)
-    seen = tmp_path / "seen"
-    seen.mkdir()
-    argv = shlex.join(train_argv(disk / "runs", "chatty", *CHATTY, "train.episodes=400"))
-    script = (
-        f"mount -t tmpfs -o size=96k none {disk} && "
-        f"{sys.executable} -m sosrl {argv} 2> {seen}/stderr; "
-        f"echo $? > {seen}/rc; ls -A {disk}/runs > {seen}/left"
+    code, stderr, left = train_on_small_disk(
+        tmp_path, "96k", "chatty", *CHATTY, "train.episodes=400"
     )
-    code, stderr = in_namespace(script, seen)
     # TensorBoard's writer thread met it first: no thread's traceback, one line naming the log
-    assert_one_line_write_error(code, stderr, disk / "runs" / "chatty" / "tb")
+    assert_one_line_write_error(code, stderr, tmp_path / "disk" / "runs" / "chatty" / "tb")
     assert "Exception in thread" not in stderr, stderr
-    assert (seen / "left").read_text() == "", stderr  # nothing to resume: nothing left
+    assert left == "", stderr  # nothing to resume: nothing left
 
 
 @pytest.mark.slow  # a mount namespace and a training in a subprocess
@@ -423,17 +427,7 @@ def test_a_resume_whose_tensorboard_log_meets_a_full_disk_keeps_its_checkpoint(t
     )
     assert chatty != text
     config.write_text(chatty)
-    disk = small_disk(tmp_path)
-    seen = tmp_path / "seen"
-    seen.mkdir()
-    used = sum(p.stat().st_size for p in (tmp_path / "stopped").rglob("*") if p.is_file())
-    size = (used + 16 * 1024) // 1024  # the run as it is, and 16 kB for the log to fill
-    script = (
-        f"mount -t tmpfs -o size={size}k none {disk} && cp -a {tmp_path / 'stopped'} {disk}/run && "
-        f"{sys.executable} -m sosrl train --resume {disk}/run --no-progress 2> {seen}/stderr; "
-        f"echo $? > {seen}/rc; cp -a {disk}/run {seen}/run"
-    )
-    code, stderr = in_namespace(script, seen)
-    assert_one_line_write_error(code, stderr, disk / "run" / "tb")
+    code, stderr, run = resume_on_small_disk(tmp_path, tmp_path / "stopped", 16 * 1024)
+    assert_one_line_write_error(code, stderr, tmp_path / "disk" / "run" / "tb")
     assert "Exception in thread" not in stderr, stderr
-    assert (seen / "run" / "checkpoint.pt").read_bytes() == before  # the last one, whole
+    assert (run / "checkpoint.pt").read_bytes() == before  # the last one, whole
