@@ -127,6 +127,7 @@ def test_sosrl_train_with_a_list_trains_every_value_as_if_alone(tmp_path, capsys
     assert "nothing to do" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # trainings of several cells, 10-30 s
 def test_heavy_boxes_of_several_thresholds_train_as_one_each_as_if_alone(tmp_path):
     argv = ["train", *SMALL, "train.episodes=3", f"train.out_dir={tmp_path}", "--no-progress"]
     assert_packed_as_alone(argv, "env.push_threshold", (0, 2), tmp_path)

@@ -173,6 +173,7 @@ def tensorboard_videos(log_dir) -> dict[str, list[tuple[int, bytes, int, int]]]:
     }
 
 
+@pytest.mark.slow  # trainings of several cells, 10-30 s
 def test_eval_video_films_every_evaluation_hook_into_tensorboard_without_changing_training(
     tmp_path,
 ):

@@ -61,6 +61,7 @@ def test_the_episode_log_stops_the_unfinished_runs_at_the_step_budget():
     assert older.stopped.tolist() == [False, False] and older.finished.tolist() == [True, False]
 
 
+@pytest.mark.slow  # trainings of several cells, 10-30 s
 def test_a_step_budget_ends_training_at_that_step_with_the_episodes_an_unbudgeted_one_plays():
     budgeted = train(
         load_config("box_pushing", [*SMALL, "train.episodes=1000", "train.env_steps=150"])
@@ -197,6 +198,7 @@ def test_status_counts_a_step_budgeted_cell_by_its_steps_when_they_are_further_o
     assert "about 1 s of training left" in text  # 5 s for a cost of 8, a quarter of 8 left
 
 
+@pytest.mark.slow  # trainings of several cells, 10-30 s
 def test_a_step_budgeted_study_reports_its_ragged_runs_and_its_curves_over_env_steps(
     tmp_path, capsys
 ):

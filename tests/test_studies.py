@@ -263,6 +263,7 @@ def test_a_medium_scale_is_planned_where_a_study_defines_one(tmp_path):
     assert all(c.config.train.runs == 2 for c in plan(medium, "quick", []))
 
 
+@pytest.mark.slow  # trainings of several cells, 10-30 s
 def test_a_complexity_study_reports_the_magic_team_size_against_k(tmp_path):
     study = {
         "name": "heavy",
