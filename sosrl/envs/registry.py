@@ -33,6 +33,10 @@ class Task:
     """Whether transfer tests draw network sets from the runs whose greedy test succeeded."""
     render_trace: Callable[..., Any]
     """``(config, poses [T, 3], regions, every, scale, caption) -> [H, W, 3]`` motion trace."""
+    state: bool = True
+    """Whether the task has a global state for QMIX's mixer (SPEC §1 "Learners"): in both of
+    sosrl's tasks every agent observes the moving box's sensor, so the state is that shared
+    observation (agent 0's)."""
     test_sets: int = 50
     """Network sets a transfer test draws by default (SPEC §4: 50 for box-pushing, 100 — all
     runs — for self-assembly)."""

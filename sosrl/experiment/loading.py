@@ -21,7 +21,7 @@ from typing import Any
 
 from sosrl.config import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
 from sosrl.envs.registry import TASKS, get_task
-from sosrl.experiment.schema import ExperimentConfig
+from sosrl.experiment.schema import ExperimentConfig, check_learner
 
 
 def preset_dir() -> Path:
@@ -73,6 +73,7 @@ def build(data: dict[str, Any]) -> ExperimentConfig:
             "the box into a wall or an obstacle at the first step of nearly every episode"
         )
         raise ConfigError("n_agents", cfg.n_agents, reason)
+    check_learner(cfg, task.state)
     return dataclasses.replace(cfg, env=env)
 
 

@@ -18,13 +18,27 @@ from sosrl.envs.registry import TASKS
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """How a team is trained: R independent runs of IQL, each with N agents.
+    """How a team is trained: R independent runs, each with N agents, by one of the learners
+    of SPEC §1 (independent Q-learning by default).
 
     Sizes of the networks' inputs and outputs are read from the env's specs, not set here.
     """
 
     runs: int = 100
     """R, independent runs (seeds) trained together, one world each."""
+    learner: Literal["iql", "vdn", "qmix", "shared"] = "iql"
+    """How a run's agents learn (SPEC §1 "Learners"): ``iql``, a network, target and memory of
+    its own per agent, each trained on its own TD error (the paper's); ``vdn``, the same
+    networks trained on one TD error of the team value Σ_i Q_i; ``qmix``, the team value mixed
+    by a monotonic network of the state (``mixing_embed``); ``shared``, one network per run
+    used by all its agents and trained on all their transitions (``agent_ids``). Every run
+    keeps its own networks and mixer; trained agents act on their own networks alone."""
+    mixing_embed: int = 32
+    """``qmix``: the width of the mixing network and of its hyper-networks (SPEC §1)."""
+    agent_ids: int = 0
+    """``shared``: one-hot agent-index inputs appended to every observation, padded to this
+    team size (0: none, and every agent of a run acts alike on the same observation). A team
+    of up to ``agent_ids`` agents can then be tested; agent ``m`` of any team gets index ``m``."""
     episodes: int = 16_000
     """Training episodes per run; a run's final networks are those at the end of its last one."""
     env_steps: int = 0
@@ -142,6 +156,31 @@ class TrainConfig:
             self.batch_size,
             f"must not exceed buffer_size ({self.buffer_size})",
         )
+        learners = ("iql", "vdn", "qmix", "shared")
+        check(self.learner in learners, f"{p}learner", self.learner, f"must be one of {learners}")
+        self._at_least(1, ("mixing_embed",), p)
+        self._at_least(0, ("agent_ids",), p)
+        check(
+            self.agent_ids == 0 or self.learner == "shared",
+            f"{p}agent_ids",
+            self.agent_ids,
+            f"tells the agents of one shared network apart: needs train.learner: shared "
+            f"(not {self.learner})",
+        )
+        check(
+            not self.double_dqn or self.learner in ("iql", "shared"),
+            f"{p}double_dqn",
+            self.double_dqn,
+            f"is not offered with train.learner: {self.learner} (its team target takes each "
+            "agent's max)",
+        )
+        check(
+            self.agent_ids == 0 or all(n <= self.agent_ids for n in self.eval_team_sizes),
+            f"{p}eval_team_sizes",
+            self.eval_team_sizes,
+            f"agent-index inputs are padded to train.agent_ids = {self.agent_ids} agents: no "
+            "larger test team",
+        )
         check(0.0 <= self.gamma <= 1.0, f"{p}gamma", self.gamma, "must lie in [0, 1]")
         check(self.lr > 0, f"{p}lr", self.lr, "must be positive")
         for field in ("eps_init", "eps_end"):
@@ -196,6 +235,25 @@ class ExperimentConfig:
         check(self.task in TASKS, "task", self.task, f"must be one of {sorted(TASKS)}")
         check(self.n_agents >= 1, "n_agents", self.n_agents, "must be an integer >= 1")
         check(self.seed >= 0, "seed", self.seed, "must be an integer >= 0")
+
+
+def check_learner(cfg: ExperimentConfig, has_state: bool) -> None:
+    """What the learner needs of the team and the task (SPEC §1 "Learners"), refused by name:
+    ``qmix`` a global state for its mixer (``has_state``: the task's), ``shared`` with
+    agent-index inputs a team no larger than ``train.agent_ids``."""
+    tc = cfg.train
+    check(
+        tc.learner != "qmix" or has_state,
+        "train.learner",
+        tc.learner,
+        f"mixes the agents' values by a state, and the task {cfg.task!r} offers none",
+    )
+    check(
+        tc.agent_ids == 0 or cfg.n_agents <= tc.agent_ids,
+        "n_agents",
+        cfg.n_agents,
+        f"exceeds train.agent_ids = {tc.agent_ids}, the team size agent-index inputs are padded to",
+    )
 
 
 def in_env_steps(count: int, cfg: ExperimentConfig, n_agents: int | None = None) -> int:

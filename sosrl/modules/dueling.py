@@ -110,6 +110,17 @@ def _hidden_layers(x: torch.Tensor, weights, biases) -> torch.Tensor:
     return x
 
 
+def with_agent_ids(observation: torch.Tensor, width: int) -> torch.Tensor:
+    """Observations ``[..., N, F]`` followed by each agent's index, one-hot in ``width``
+    columns: ``[..., N, F + width]`` (agent ``n`` gets ``one_hot(n)``); ``observation`` itself
+    when ``width`` is 0 (SPEC §1, the shared learner's ``train.agent_ids``)."""
+    if width == 0:
+        return observation
+    agents = observation.shape[-2]
+    ids = torch.eye(agents, width, dtype=observation.dtype, device=observation.device)
+    return torch.cat((observation, ids.expand(*observation.shape[:-1], width)), dim=-1)
+
+
 def max_q(action_value: torch.Tensor) -> torch.Tensor:
     """``max_a Q(s, a)``: ``[..., A]`` → ``[..., 1]``, exactly ``amax(-1, keepdim=True)``.
 
@@ -143,6 +154,10 @@ class BatchedDuelingQNet(nn.Module):
             uniform in ``±1/sqrt(in_l)``); ``"tf1"``: the authors' TensorFlow 1 initialisers,
             every weight from Normal(0, :data:`TF1_WEIGHT_STD`) and every bias
             :data:`TF1_BIAS` (``train.init``, SPEC §1).
+        agent_ids: M, one-hot agent-index inputs padded to M agents (0: none,
+            ``train.agent_ids``): agent ``n`` of a team sees its observation followed by
+            ``one_hot(n, M)`` (:func:`with_agent_ids`), so the first layer reads ``F + M``
+            inputs, and a team of at most M agents can use the networks.
 
     Parameters are stored as ``weights[l]`` ``[R·N, in_l, out_l]`` and ``biases[l]``
     ``[R·N, 1, out_l]``, network ``k = r·N + n``; the last layer holds V in column 0 and A after
@@ -168,6 +183,7 @@ class BatchedDuelingQNet(nn.Module):
         device: torch.device | str | None = None,
         dtype: torch.dtype | None = None,
         init: Init = "torch",
+        agent_ids: int = 0,
     ):
         super().__init__()
         if init not in get_args(Init):
@@ -182,13 +198,16 @@ class BatchedDuelingQNet(nn.Module):
                 raise ValueError(f"{name} must be >= 1, got {value}")
         if any(h < 1 for h in hidden):
             raise ValueError(f"hidden sizes must be >= 1, got {tuple(hidden)}")
+        if agent_ids < 0 or (agent_ids and n_agents > agent_ids):
+            raise ValueError(f"agent_ids must be 0 or >= n_agents ({n_agents}), got {agent_ids}")
         seeds = list(range(n_runs)) if seeds is None else [int(s) for s in seeds]
         if len(seeds) != n_runs:
             raise ValueError(f"need one seed per run: {n_runs} runs, {len(seeds)} seeds")
         self.n_runs, self.n_agents = n_runs, n_agents
         self.in_features, self.n_actions = in_features, n_actions
         self.hidden = tuple(int(h) for h in hidden)
-        sizes = [in_features, *self.hidden, 1 + n_actions]
+        self.agent_ids = int(agent_ids)
+        sizes = [in_features + self.agent_ids, *self.hidden, 1 + n_actions]
         dtype = dtype or torch.get_default_dtype()
         weights, biases = [], []
         for fan_in, fan_out in itertools.pairwise(sizes):
@@ -213,6 +232,11 @@ class BatchedDuelingQNet(nn.Module):
     def n_networks(self) -> int:
         return self.n_runs * self.n_agents
 
+    @property
+    def input_width(self) -> int:
+        """What the first layer reads: ``F + M`` (observation and agent index)."""
+        return self.in_features + self.agent_ids
+
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """Q-values ``[..., R, N, A]`` of observations ``[..., R, N, F]``."""
         r, n, f = self.n_runs, self.n_agents, self.in_features
@@ -221,11 +245,17 @@ class BatchedDuelingQNet(nn.Module):
                 f"expected observations [..., {r}, {n}, {f}] (runs, agents, features), "
                 f"got {tuple(observation.shape)}"
             )
-        lead = observation.shape[:-3]
+        return self.q_values(with_agent_ids(observation, self.agent_ids))
+
+    def q_values(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Q-values ``[..., R, N, A]`` of first-layer inputs ``[..., R, N, F + M]``: the
+        forward pass once agent indices (if any) are appended."""
+        r, n, f = self.n_runs, self.n_agents, self.input_width
+        lead = inputs.shape[:-3]
         # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
-        x = observation.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
-        if x.shape[1] > 1 and not self._builds_graph(observation):
+        x = inputs.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
+        if x.shape[1] > 1 and not self._builds_graph(inputs):
             q = self._features_major(x.transpose(1, 2)).transpose(1, 2)
         else:
             q = self._rows_major(x)
@@ -282,8 +312,14 @@ class BatchedDuelingQNet(nn.Module):
         worlds, agents = networks.shape
         out = BatchedDuelingQNet.__new__(BatchedDuelingQNet)
         nn.Module.__init__(out)
+        if self.agent_ids and agents > self.agent_ids:
+            raise ValueError(
+                f"teams of {agents} agents: these networks' agent indices are padded to "
+                f"{self.agent_ids}"
+            )
         out.n_runs, out.n_agents = worlds, agents
         out.in_features, out.n_actions, out.hidden = self.in_features, self.n_actions, self.hidden
+        out.agent_ids = self.agent_ids
         with torch.no_grad():
             out.weights = nn.ParameterList(nn.Parameter(w[flat].clone()) for w in self.weights)
             out.biases = nn.ParameterList(nn.Parameter(b[flat].clone()) for b in self.biases)
@@ -293,40 +329,49 @@ class BatchedDuelingQNet(nn.Module):
         return (
             f"runs={self.n_runs}, agents={self.n_agents}, in={self.in_features}, "
             f"hidden={self.hidden}, actions={self.n_actions}"
+            + (f", agent_ids={self.agent_ids}" if self.agent_ids else "")
         )
 
 
 class CompiledActing(nn.Module):
     """``net`` for acting, through ``torch.compile``: Q-values ``[R, N, A]`` of one observation
-    per network ``[R, N, F]``, from ``net``'s own parameters (shared, not copied).
+    per agent ``[R, N, F]``, from ``net``'s own parameters (shared, not copied).
 
     A collector calls its policy once per env step on ``R × N`` single observations, where
     eager batched products cost several times the arithmetic (one tiny product per network);
     the compiler turns each layer into one loop over the networks. The networks are passed to
     the compiled function as plain tensors, whose guards are cheaper to check than a module's.
-    Other shapes, and calls that build an autograd graph, go to ``net`` itself. The same
-    values as ``net`` up to float rounding.
+    ``net`` may also be a :class:`~sosrl.modules.shared.SharedDuelingQNet` (one network per
+    run, its ``core``, evaluated on the run's N observations). Other shapes, and calls that
+    build an autograd graph, go to ``net`` itself. The same values as ``net`` up to float
+    rounding.
     """
 
-    def __init__(self, net: BatchedDuelingQNet):
+    def __init__(self, net: nn.Module):
         super().__init__()
         self.net = net
         self._q_values = torch.compile(_acting_q_values)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         net = self.net
-        one_each = observation.shape == (net.n_runs, net.n_agents, net.in_features)
-        if not one_each or net._builds_graph(observation):
+        core: BatchedDuelingQNet = getattr(net, "core", net)
+        runs, agents = net.n_runs, net.n_agents
+        one_each = observation.shape == (runs, agents, net.in_features)
+        if not one_each or core._builds_graph(observation):
             return net(observation)
-        return self._q_values(observation, tuple(net.weights), tuple(net.biases))
+        inputs = with_agent_ids(observation, core.agent_ids)
+        # [networks, observations each, F + M]: one each, or a shared network's N.
+        x = inputs.reshape(core.n_networks, -1, core.input_width)
+        q = self._q_values(x, tuple(core.weights), tuple(core.biases))
+        return q.reshape(runs, agents, -1)
 
 
 def _acting_q_values(
-    observation: torch.Tensor, weights: tuple[torch.Tensor, ...], biases: tuple[torch.Tensor, ...]
+    x: torch.Tensor, weights: tuple[torch.Tensor, ...], biases: tuple[torch.Tensor, ...]
 ) -> torch.Tensor:
-    """``BatchedDuelingQNet``'s forward pass on ``[R, N, F]`` as a function of its parameters."""
-    runs, agents, features = observation.shape
-    x = _hidden_layers(observation.reshape(runs * agents, 1, features), weights, biases)
-    # One row per network: the dueling head on the outputs costs less than folding it into
+    """Stacked networks' forward pass ``[K, B, F]`` → ``[K, B, A]`` as a function of their
+    parameters."""
+    x = _hidden_layers(x, weights, biases)
+    # A few rows per network: the dueling head on the outputs costs less than folding it into
     # the weights (the fold is a product over every network's last layer).
-    return dueling_fold(_affine(biases[-1], x, weights[-1])).reshape(runs, agents, -1)
+    return dueling_fold(_affine(biases[-1], x, weights[-1]))

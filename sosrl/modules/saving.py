@@ -1,6 +1,7 @@
 """Networks on disk: ``networks.pt`` holds every run's networks as plain tensors and numbers.
 
-A file is a dict with the format tag, the sizes (runs, agents, inputs, hidden widths, actions),
+A file is a dict with the format tag, the sizes (runs, agents, inputs, hidden widths, actions,
+agent-index width),
 the stacked weights and biases of :class:`~sosrl.modules.BatchedDuelingQNet` and free ``meta``
 data; it is written atomically and read with ``torch.load(..., weights_only=True)``, so loading
 a file never runs code from it.
@@ -29,6 +30,7 @@ def save_networks(net: BatchedDuelingQNet, path: str | Path, meta: dict[str, Any
         "in_features": net.in_features,
         "hidden": list(net.hidden),
         "n_actions": net.n_actions,
+        "agent_ids": net.agent_ids,
         "weights": [w.detach().cpu().clone() for w in net.weights],
         "biases": [b.detach().cpu().clone() for b in net.biases],
         "meta": meta,
@@ -61,6 +63,7 @@ def load_networks(path: str | Path, device: str = "cpu") -> BatchedDuelingQNet:
             payload["hidden"],
             payload["n_actions"],
             device=device,
+            agent_ids=payload.get("agent_ids", 0),  # files written before agent indices: none
         )
         tensors = [*payload["weights"], *payload["biases"]]
     except (KeyError, TypeError, ValueError) as err:

@@ -42,13 +42,23 @@ def read_networks(path: Path, cfg: ExperimentConfig) -> BatchedDuelingQNet:
     # What config.yaml's task and env make: one world is enough to read the sizes off its specs.
     expected = q_net_for_env(make_env(cfg.task, 1, cfg.n_agents, cfg.env), cfg.train.hidden)
     sizes = ("in_features", "hidden", "n_actions")
-    shape = (networks.n_runs, networks.n_agents, *(getattr(networks, k) for k in sizes))
-    wanted = (cfg.train.runs, cfg.n_agents, *(getattr(expected, k) for k in sizes))
+    shape = (
+        networks.n_runs,
+        networks.n_agents,
+        *(getattr(networks, k) for k in sizes),
+        networks.agent_ids,
+    )
+    wanted = (
+        cfg.train.runs,
+        cfg.n_agents,
+        *(getattr(expected, k) for k in sizes),
+        cfg.train.agent_ids,
+    )
     if shape != wanted:
         raise ArtifactError(
             path,
-            f"(runs, agents, inputs, hidden, actions) {shape} does not match config.yaml's "
-            f"{wanted}",
+            f"(runs, agents, inputs, hidden, actions, agent indices) {shape} does not match "
+            f"config.yaml's {wanted}",
         )
     return networks
 

@@ -6,12 +6,14 @@ the stacked weights and the per-network gradient step (eager or compiled).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import TypeVar
 
 import torch
 import torch._dynamo
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
@@ -79,6 +81,9 @@ def make_update(
     runs: int,
     agents: int,
     compile: bool = False,
+    *,
+    unpack: Callable[[torch.Tensor], TensorDictBase] = unpack_transitions,
+    reduce: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
     """One gradient step of every network on its own mini-batch, as a function of the replay
     storage and a draw of indices: the trainer's update.
@@ -90,6 +95,10 @@ def make_update(
     it returns the per-network losses ``[R·N]``. The TD losses are averaged over each network's
     own mini-batch and summed over networks, so each network's gradient is that of its own loss
     alone (no mean over runs rescales it, and no global norm clipping couples them).
+
+    Another learner (SPEC §1 "Learners") passes how its mini-batch is read (``unpack``, e.g. a
+    team's joint transitions) and how the loss's output is reduced to one mean per trained
+    network or run (``reduce``, of the loss's ``"loss"``; default: per network, over ``B``).
 
     With ``compile``, the read, unpacking, the loss and its backward pass go through
     ``torch.compile`` (TorchInductor, which needs a C++ compiler on a CPU), as TorchRL's own
@@ -104,10 +113,15 @@ def make_update(
     def loss_and_gradients(
         stored: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
     ) -> torch.Tensor:
-        batch = unpack_transitions(gather_rows(stored, rows, cols, runs, agents))
-        per_network = batch_mean(loss(batch)["loss"].reshape(batch_size, -1))
+        batch = unpack(gather_rows(stored, rows, cols, runs, agents))
+        per_network = reduce(loss(batch)["loss"])
         per_network.sum().backward()
         return per_network.detach()
+
+    if reduce is None:
+
+        def reduce(td_loss: torch.Tensor) -> torch.Tensor:
+            return batch_mean(td_loss.reshape(batch_size, -1))
 
     forward_backward = compile_with_backward(loss_and_gradients) if compile else loss_and_gradients
 
@@ -152,8 +166,9 @@ FUSED_ALIGNMENT = 16
 """Floats per network a stacked parameter must hold a multiple of to take fused Adam."""
 
 
-def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
-    """Adam over the stacked weights: elementwise, so each network has its own moments.
+def make_optimizer(net: BatchedDuelingQNet | Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
+    """Adam over the stacked weights (of ``net``, or the parameters given, stacked over
+    networks or runs on their first axis): elementwise, so each network has its own moments.
 
     Fused Adam (several times faster on a CPU) for the parameters whose every network holds a
     multiple of 16 floats, the multi-tensor path for the others (the last layer's biases, of
@@ -163,7 +178,8 @@ def make_optimizer(net: BatchedDuelingQNet, lr: float) -> torch.optim.Adam:
     train beside it. Networks of whole vectors never straddle that tail.
     """
     aligned, other = [], []
-    for p in net.parameters():
+    params = net.parameters() if isinstance(net, nn.Module) else net
+    for p in params:
         per_network = p[0].numel()
         (aligned if per_network % FUSED_ALIGNMENT == 0 else other).append(p)
     groups = [{"params": aligned, "fused": True}]

@@ -8,6 +8,8 @@ takes one gradient step on its own mini-batch of its own memory (``DQNLoss`` wit
 target, reduced per network so that no run rescales another's gradient), Adam updates all
 weights elementwise, and ``HardUpdate`` copies every network into its target every
 ``target_update`` env steps (or updates). Runs share no data: see the tests for the proof.
+The other learners of SPEC §1 (``train.learner``: VDN, QMIX, one network shared by a run's
+agents) run through the same loop; :mod:`~sosrl.trainers.kinds` says what each trains.
 
 :func:`train` reads top to bottom and returns its result; it writes nothing but the checkpoint
 it is given. :func:`train_pack` trains several cells as one (:mod:`~sosrl.trainers.pack`), each
@@ -143,14 +145,14 @@ def train_pack(
                 done = int(log.count[sl].min())
                 if hooks_of[c] and tc.eval_every and done >= next_eval[c]:
                     if not log.finished[sl].all():  # at the end the final hook runs instead
-                        nets = _cell_nets(net, pack, c)
+                        nets = learner.deployed(_cell_nets(net, pack, c))
                         ctx = HookContext(cells[c], nets, step, done, False, loggers[c])
                         values = run_hooks(hooks_of[c], ctx)
                         learner.evaluations[c].append({"env_steps": step, **values})
                     next_eval[c] += tc.eval_every
             if step % tc.log_every == 0 and writers:
                 if drawn is not None:
-                    last_loss, last_q = losses, mean_q(net, learner.buffer.stored, drawn)
+                    last_loss, last_q = losses, mean_q(learner.q_net, learner.buffer.stored, drawn)
                 rate = (step - start_step) * runs / (time.perf_counter() - start)
                 log_scalars(learner, loggers, perf_logger, step, last_loss, last_q, rate)
             if checkpoint is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
@@ -168,7 +170,7 @@ def train_pack(
     learner.collector.shutdown()
     results = []
     for c, (cell, sl) in enumerate(zip(cells, slices, strict=True)):
-        final = _cell_nets(learner.final, pack, c)
+        final = learner.deployed(_cell_nets(learner.final, pack, c))
         history, steps = learner.evaluations[c], learner.finished_at[c]
         if hooks_of[c]:
             reached = int(log.count[sl].clamp(max=log.budget).min())

@@ -1,34 +1,41 @@
-"""Everything a many-runs IQL training holds, built from the config in one place.
+"""Everything a many-runs training holds, built from the config in one place.
 
 :func:`build_learner` wires the env (one world per run), the Q-module (one network per (run,
-agent)), the greedy actor and its ε-greedy exploration, the loss, target updater, optimizer,
+agent), or per run for ``train.learner: shared``), the greedy actor and its ε-greedy
+exploration, the learner's loss (:mod:`~sosrl.trainers.kinds`), target updater, optimizer,
 per-network replay buffer, the ``Collector`` and the episode log. :class:`Learner` is plain
 data; the loop that drives it is :func:`sosrl.trainers.iql.train`.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
 from tensordict.nn import TensorDictSequential
+from torch import nn
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.objectives import HardUpdate, LossModule
 
 from sosrl.envs.registry import make_env
 from sosrl.experiment import ExperimentConfig, episode_env, in_env_steps
 from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.exploration import PerRunEGreedyModule
-from sosrl.modules.policy import exploration, exploring_policy, q_actor, q_net_for_env
-from sosrl.trainers.components import (
-    make_loss,
-    make_optimizer,
-    make_target_updater,
-    make_update,
-)
+from sosrl.modules.policy import exploration, exploring_policy, q_actor
+from sosrl.trainers.components import make_optimizer, make_target_updater, make_update
 from sosrl.trainers.episodes import EpisodeLog
+from sosrl.trainers.kinds import (
+    TEAM_LEARNERS,
+    deployed,
+    make_learner_loss,
+    make_networks,
+    per_network_losses,
+    trained_parameters,
+    unpacker,
+)
 from sosrl.trainers.pack import Pack
 from sosrl.trainers.replay import PerNetworkReplayBuffer, transition_width
 
@@ -39,13 +46,17 @@ class Learner:
 
     env: EnvBase
     net: BatchedDuelingQNet
-    """The online networks, ``R × N``."""
+    """The online networks' parameters, ``R × N`` (``R × 1`` for ``shared``)."""
+    q_net: nn.Module
+    """The team's Q-values ``[..., R, N, A]`` of its observations ``[..., R, N, F]`` from
+    ``net``: ``net`` itself, or the shared networks around it."""
     final: BatchedDuelingQNet
     """Each run's networks as of the end of its last budgeted episode, or of the env-step
-    budget's last step (filled as runs finish)."""
+    budget's last step (filled as runs finish), in ``net``'s form (see :meth:`deployed`)."""
     explore: PerRunEGreedyModule
     policy: TensorDictSequential
-    loss: DQNLoss
+    loss: LossModule
+    """``DQNLoss`` per agent, or the team's loss (:mod:`~sosrl.trainers.kinds`)."""
     target: HardUpdate
     """Copies the networks into their targets on every ``train.target_update``-th call of
     ``step()``: called once per env step, or once per update (``train.target_update_unit``)."""
@@ -66,6 +77,12 @@ class Learner:
     """Per cell, what the evaluation hooks returned so far, in order."""
     finished_at: list[int | None] = field(default_factory=list)
     """Per cell, the env step at which its last run finished its budget (None before)."""
+
+    def deployed(self, nets: BatchedDuelingQNet) -> BatchedDuelingQNet:
+        """``nets`` (rows of ``net`` or ``final``) as the agent networks a team deploys,
+        ``W × N``: what every test and ``networks.pt`` get (SPEC §1 "Learners")."""
+        cfg = self.pack.base
+        return deployed(nets, cfg.train.learner, cfg.n_agents)
 
 
 def build_learner(cells: ExperimentConfig | Pack) -> Learner:
@@ -91,15 +108,16 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         per_world=per_world,
     )
     env.set_world_seeds(seeds)
-    net = q_net_for_env(env, tc.hidden, seeds=seeds, init=tc.init)
-    actor = q_actor(net, env.full_action_spec)
+    networks = make_networks(env, tc, seeds)
+    net = networks.params
+    actor = q_actor(networks.team, env.full_action_spec)
     eps_steps = in_env_steps(tc.eps_steps, cfg)  # SPEC §1: train.step_unit
     explore = exploration(env.full_action_spec, tc.eps_init, tc.eps_end, eps_steps, seeds)
     # With compile, the collector acts through the compiled networks (the same parameters);
     # the loss evaluates the plain module, inside its own compiled graph.
-    acting = q_actor(CompiledActing(net), env.full_action_spec) if tc.compile else actor
+    acting = q_actor(CompiledActing(networks.team), env.full_action_spec) if tc.compile else actor
     policy = exploring_policy(acting, explore)
-    loss = make_loss(actor, tc)
+    loss = make_learner_loss(actor, networks, tc, seeds)
     obs_spec = env.observation_spec["agents", "observation"]
     buffer = PerNetworkReplayBuffer(
         seeds,
@@ -109,6 +127,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         transition_width(obs_spec.shape[-1]),
         device=env.device,
         dtype=obs_spec.dtype,
+        same_rows=tc.learner in TEAM_LEARNERS,  # SPEC §1: a team's joint transitions
     )
     collector = Collector(
         env,
@@ -133,17 +152,31 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
     if tc.target_update_unit == "env":
         copy_every = in_env_steps(tc.target_update, cfg)
     target = make_target_updater(loss, copy_every)
-    optim = make_optimizer(net, tc.lr)
+    optim = make_optimizer(trained_parameters(networks, loss), tc.lr)
+    update = make_update(
+        loss,
+        optim,
+        tc.batch_size,
+        runs,
+        agents,
+        compile=tc.compile,
+        unpack=unpacker(tc.learner),
+        reduce=functools.partial(
+            per_network_losses, batch_size=tc.batch_size, runs=runs, learner=tc.learner
+        ),
+    )
+    rows = torch.arange(net.n_networks).reshape(runs, net.n_agents)
     return Learner(
         env=env,
         net=net,
-        final=net.select(torch.arange(runs * agents).reshape(runs, agents)),
+        q_net=networks.team,
+        final=net.select(rows),
         explore=explore,
         policy=policy,
         loss=loss,
         target=target,
         optim=optim,
-        update=make_update(loss, optim, tc.batch_size, runs, agents, compile=tc.compile),
+        update=update,
         buffer=buffer,
         collector=collector,
         log=log,

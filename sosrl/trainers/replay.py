@@ -118,16 +118,23 @@ class PerNetworkSampler(Sampler):
     Returns indices ``(rows, cols)`` of length ``K·per_memory``, grouped by memory: entries
     ``k·B .. (k+1)·B - 1`` belong to memory ``k = r·N + n``. Draw ``d`` of run ``r`` is a function
     of ``seeds[r]``, ``d`` and the rows filled, not of the other runs; the state is the count of
-    draws.
+    draws. With ``same_rows``, a run's N memories are read at the same B rows, the same env
+    steps of the team (SPEC §1: a team learner's mini-batch of joint transitions); with one
+    agent the draws are the same either way.
     """
 
-    def __init__(self, seeds: Sequence[int], agents: int, per_memory: int):
+    def __init__(self, seeds: Sequence[int], agents: int, per_memory: int, same_rows: bool = False):
         super().__init__()
         self.seeds, self.agents, self.per_memory = [int(s) for s in seeds], agents, per_memory
+        self.same_rows = same_rows
         self.n_memories = len(self.seeds) * agents
         self.draws = 0
-        self._stream = Stream("minibatch", self.seeds, agents * per_memory)
+        self._stream = self._make_stream(self.seeds)
         self._columns = torch.arange(self.n_memories).repeat_interleave(per_memory)
+
+    def _make_stream(self, seeds: list[int]) -> Stream:
+        lanes = self.per_memory if self.same_rows else self.agents * self.per_memory
+        return Stream("minibatch", seeds, lanes)
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[tuple[torch.Tensor, ...], dict]:
         total = self.n_memories * self.per_memory
@@ -139,7 +146,10 @@ class PerNetworkSampler(Sampler):
         filled = len(storage)  # all memories fill together
         if filled == 0:
             raise RuntimeError("cannot sample from empty replay memories")
-        rows = self._stream.integers(filled, self.draws).reshape(-1)  # [R, N·B] → [K·B]
+        rows = self._stream.integers(filled, self.draws)  # [R, N·B], or [R, B] for all N
+        if self.same_rows:
+            rows = rows[:, None].expand(-1, self.agents, -1)
+        rows = rows.reshape(-1)  # [K·B]
         self.draws += 1
         return (rows, self._columns), {}
 
@@ -160,14 +170,15 @@ class PerNetworkSampler(Sampler):
         if len(seeds) * self.agents != self.n_memories:
             raise ValueError(f"sampler state of {len(seeds)} runs for {self.n_memories} memories")
         self.seeds, self.draws = seeds, int(state_dict["draws"])
-        self._stream = Stream("minibatch", seeds, self.agents * self.per_memory)
+        self._stream = self._make_stream(seeds)
 
 
 class PerNetworkReplayBuffer(ReplayBuffer):
     """A TorchRL ``ReplayBuffer`` of ``R·N`` FIFO memories (``R = len(seeds)`` runs of ``N``
     agents) of ``capacity`` transitions each, packed ``width`` numbers wide
     (:func:`transition_width`); a sample is ``per_memory`` transitions of every memory
-    (``batch_size = R·N·per_memory``), each run's drawn from its own stream.
+    (``batch_size = R·N·per_memory``), each run's drawn from its own stream (the same rows for
+    all of a run's memories with ``same_rows``, :class:`PerNetworkSampler`).
 
     Example:
         >>> buffer = PerNetworkReplayBuffer(run_seeds(0, 3), 2, 1000, 32, transition_width(9))
@@ -187,11 +198,12 @@ class PerNetworkReplayBuffer(ReplayBuffer):
         *,
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
+        same_rows: bool = False,
     ):
         n_memories = len(seeds) * agents
         super().__init__(
             storage=PerNetworkStorage(capacity, n_memories, width, device=device, dtype=dtype),
-            sampler=PerNetworkSampler(seeds, agents, per_memory),
+            sampler=PerNetworkSampler(seeds, agents, per_memory, same_rows),
             writer=RoundRobinWriter(),
             batch_size=n_memories * per_memory,
             collate_fn=_as_read,  # the storage's read is the sample already

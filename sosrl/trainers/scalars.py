@@ -12,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+from torch import nn
 
-from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.statistics import standard_error
 from sosrl.trainers.components import batch_mean
 from sosrl.trainers.learner import Learner
@@ -21,9 +21,9 @@ from sosrl.trainers.replay import gather_rows, unpack_transitions
 
 
 @torch.no_grad()
-def mean_q(net: BatchedDuelingQNet, stored: torch.Tensor, drawn) -> torch.Tensor:
-    """Each network's mean Q ``[R, N]`` of the actions taken in its mini-batch at indices
-    ``drawn``, after the update."""
+def mean_q(net: nn.Module, stored: torch.Tensor, drawn) -> torch.Tensor:
+    """Each agent's mean Q ``[R, N]`` of the actions taken in its mini-batch at indices
+    ``drawn``, after the update (``net``: the team's Q-module, ``Learner.q_net``)."""
     sample = unpack_transitions(gather_rows(stored, *drawn, net.n_runs, net.n_agents))
     q = net(sample.get(("agents", "observation")))  # [B, R, N, A]
     return batch_mean(q.gather(-1, sample.get(("agents", "action"))[..., None])[..., 0])
@@ -39,10 +39,9 @@ def log_scalars(
     rate: float,
 ) -> None:
     """Log every cell's scalars to its writer (``loggers``, None for a cell not logged) and the
-    throughput to ``perf_logger``; ``losses`` ``[R·N]`` and ``q`` ``[R, N]`` are the last
-    update's (None before the first)."""
+    throughput to ``perf_logger``; ``losses`` ``[R·N]`` (``[R]`` for a learner with one loss
+    per run) and ``q`` ``[R, N]`` are the last update's (None before the first)."""
     per_run = learner.log.window_per_run(learner.log_since)
-    agents = learner.net.n_agents
     pack = learner.pack
     for c, (cell, sl, logger) in enumerate(zip(pack.cells, pack.slices(), loggers, strict=True)):
         finished = learner.finished_at[c]
@@ -63,7 +62,7 @@ def log_scalars(
                     if value == value:  # not NaN: the run finished an episode in this window
                         logger.add_scalar(f"runs/{name}/{r:03d}", value, step)
         logger.add_scalar("train/epsilon", float(learner.explore.eps), step)
-        loss = float("nan") if losses is None else float(losses.reshape(-1, agents)[sl].mean())
+        loss = float("nan") if losses is None else float(losses.reshape(pack.runs, -1)[sl].mean())
         logger.add_scalar("train/loss", loss, step)
         logger.add_scalar("train/q_mean", float("nan") if q is None else float(q[sl].mean()), step)
     learner.log_since = learner.log.count.clone()

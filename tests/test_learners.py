@@ -1,0 +1,253 @@
+"""The learners beside IQL (SPEC §1 "Learners"): known answers, the team loss by hand, QMIX's
+monotonic mixer, and the independence of runs for every learner."""
+
+import functools
+
+import pytest
+import torch
+from helpers import EASY_LAYOUT, assert_packed_as_alone, needs_compiler
+from tensordict.nn import TensorDictModule
+from torchrl.modules.models.multiagent import Mixer, VDNMixer
+
+from sosrl.envs import BoxPushingEnv
+from sosrl.experiment import TrainConfig, load_config
+from sosrl.modules import q_actor
+from sosrl.modules.dueling import BatchedDuelingQNet, with_agent_ids
+from sosrl.modules.mixers import PerRunQMixer
+from sosrl.modules.shared import SharedDuelingQNet
+from sosrl.streams import run_seeds
+from sosrl.trainers.components import loss_value_network, make_optimizer, make_update
+from sosrl.trainers.iql import train
+from sosrl.trainers.kinds import (
+    make_learner_loss,
+    make_networks,
+    per_network_losses,
+    trained_parameters,
+    unpacker,
+)
+from sosrl.trainers.replay import transition_width
+from sosrl.trainers.team_loss import TeamQLoss, unpack_team
+
+LEARNERS = ("iql", "vdn", "qmix", "shared")
+SMALL = [
+    *EASY_LAYOUT,
+    "env.max_steps=30",
+    "train.runs=3",
+    "train.episodes=6",
+    "train.env_steps=150",
+    "train.batch_size=8",
+]
+SLOW_IN_DEFAULT = pytest.mark.slow
+"""The same check as the default suite's for another learner: trainings of some seconds."""
+
+
+def _trained(learner: str, *overrides: str):
+    return train(load_config("box_pushing", [*SMALL, f"train.learner={learner}", *overrides]))
+
+
+def _same_training(a, b) -> bool:
+    nets = zip(a.networks.parameters(), b.networks.parameters(), strict=True)
+    episodes = ("returns", "lengths", "outcomes", "count")
+    return (
+        all(torch.equal(x, y) for x, y in nets)
+        and all(torch.equal(getattr(a.episodes, k), getattr(b.episodes, k)) for k in episodes)
+        and torch.equal(a.greedy.outcome, b.greedy.outcome)
+    )
+
+
+@pytest.mark.parametrize(
+    "compiled", [False, pytest.param(True, marks=[pytest.mark.slow, needs_compiler])]
+)
+@pytest.mark.parametrize("learner", ["vdn", "shared"])
+def test_with_one_agent_vdn_and_shared_train_exactly_as_iql(learner, compiled):
+    """One agent: the team value is its value, the shared network its own network."""
+    one = ["n_agents=1", f"train.compile={str(compiled).lower()}"]
+    iql, other = _trained("iql", *one), _trained(learner, *one)
+    assert _same_training(iql, other)
+    assert iql.episodes.count.min() > 0 and iql.env_steps == 150
+
+
+def test_qmix_agent_networks_start_as_iqls():
+    """The mixer's weights come from a stream of their own: a run's agent networks are drawn
+    as an iql run's of the same seed."""
+    env, seeds = BoxPushingEnv(3, 2, seed=0), run_seeds(0, 3)
+    starts = [make_networks(env, TrainConfig(runs=3, learner=k), seeds) for k in ("iql", "qmix")]
+    for a, b in zip(starts[0].params.parameters(), starts[1].params.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def team_batch(runs, agents, batch, *, terminated, seed=0):
+    """A team mini-batch: packed rows ``[B, R, N, W]``, the team's reward and flags the same
+    for all of a run's agents (as the env writes them)."""
+    g = torch.Generator().manual_seed(seed)
+    f = 9
+    rows = torch.rand(batch, runs, agents, transition_width(f), generator=g, dtype=torch.float64)
+    rows[..., f] = torch.randint(6, (batch, runs, agents), generator=g).double()
+    rows[..., 2 * f + 1] = torch.randn(batch, runs, 1, generator=g, dtype=torch.float64)
+    rows[..., 2 * f + 2 :] = float(terminated)
+    state = rows[..., :1, :f]  # every agent observes the state (SPEC §1)
+    rows[..., :f] = state
+    rows[..., f + 1 : 2 * f + 1] = rows[..., :1, f + 1 : 2 * f + 1]
+    return rows
+
+
+def team_pieces(learner, runs=3, agents=2, **kw):
+    env = BoxPushingEnv(runs, agents, seed=0, dtype=torch.float64)
+    tc = TrainConfig(runs=runs, learner=learner, **kw)
+    seeds = run_seeds(0, runs)
+    networks = make_networks(env, tc, seeds)
+    actor = q_actor(networks.team, env.full_action_spec)
+    return networks, make_learner_loss(actor, networks, tc, seeds)
+
+
+@pytest.mark.parametrize("terminated", [False, True])
+def test_the_vdn_loss_of_a_batch_is_the_team_td_error_by_hand(terminated):
+    networks, loss = team_pieces("vdn")
+    rows = team_batch(3, 2, 4, terminated=terminated)
+    out = loss(unpack_team(rows))["loss"]  # [B, R]
+    net, f = networks.params, 9
+    with torch.no_grad():
+        q = net(rows[..., :f]).gather(-1, rows[..., f].long()[..., None])[..., 0]  # [B, R, N]
+        next_max = net(rows[..., f + 1 : 2 * f + 1]).max(-1).values  # the target == online
+        r = rows[..., 0, 2 * f + 1]  # the team reward itself, not N times it
+        y = r + 0.99 * (1.0 - float(terminated)) * next_max.sum(-1)
+    assert out.shape == (4, 3)
+    assert torch.allclose(out, (q.sum(-1) - y) ** 2)
+
+
+def test_the_qmix_mixer_is_monotonic_in_every_agents_value():
+    mixer = PerRunQMixer(4, 3, 9, 8, seeds=run_seeds(1, 4), dtype=torch.float64)
+    g = torch.Generator().manual_seed(0)
+    q = torch.randn(64, 4, 3, 1, generator=g, dtype=torch.float64, requires_grad=True)
+    state = torch.randn(64, 4, 9, generator=g, dtype=torch.float64)
+    total = mixer(q, state)
+    assert total.shape == (64, 4, 1)
+    (grad,) = torch.autograd.grad(total.sum(), q)
+    assert (grad >= 0).all() and (grad > 0).any()
+    # Raising one agent's value never lowers the team's.
+    raised = q.detach().clone()
+    raised[:, :, 1] += 0.5
+    assert (mixer(raised, state) >= total.detach()).all()
+
+
+class SumWithState(Mixer):
+    """A mixer that reads the state, as QMIX's does, and sums the agents' values."""
+
+    def __init__(self, agents):
+        super().__init__(n_agents=agents, needs_state=True, state_shape=(9,), device="cpu")
+
+    def mix(self, chosen_action_value, state):
+        return chosen_action_value.sum(dim=-2)
+
+
+def test_qmix_with_a_sum_for_its_mixer_is_vdn():
+    networks, vdn = team_pieces("vdn")
+    local = loss_value_network(q_actor(networks.team, BoxPushingEnv(3, 2).full_action_spec), False)
+    summing = TensorDictModule(
+        SumWithState(2),
+        in_keys=[("agents", "chosen_action_value"), "state"],
+        out_keys=["chosen_action_value"],
+    )
+    qmix_as_sum = TeamQLoss(local, summing, gamma=0.99)
+    rows = team_batch(3, 2, 5, terminated=False, seed=2)
+    assert torch.equal(qmix_as_sum(unpack_team(rows))["loss"], vdn(unpack_team(rows))["loss"])
+    assert isinstance(vdn.mixer_network.module, VDNMixer)
+
+
+@pytest.mark.parametrize(
+    "compiled", [False, pytest.param(True, marks=[pytest.mark.slow, needs_compiler])]
+)
+@pytest.mark.parametrize("learner", ["vdn", "qmix", "shared"])
+def test_one_runs_data_never_moves_another_runs_parameters(learner, compiled):
+    """The learner's own update (eager and compiled) on packed storage, mixers included."""
+    runs, agents, batch = 3, 2, 4
+    g = torch.Generator().manual_seed(0)
+    stored = torch.rand(10, runs * agents, transition_width(9), generator=g, dtype=torch.float64)
+    stored[..., 9] = torch.randint(6, (10, runs * agents), generator=g)  # actions
+    stored[..., -2:] = 0.0  # not done, not terminated
+    rows = torch.randint(10, (runs, 1, batch), generator=g).expand(runs, agents, batch)
+    rows = rows.reshape(-1)  # the same rows for a run's agents, as a team learner draws
+    cols = torch.arange(runs * agents).repeat_interleave(batch)
+
+    def updated(data):
+        networks, loss = team_pieces(learner, runs, agents)
+        params = trained_parameters(networks, loss)
+        reduce = functools.partial(per_network_losses, batch_size=batch, runs=runs, learner=learner)
+        update = make_update(
+            loss,
+            make_optimizer(params, 1e-3),
+            batch,
+            runs,
+            agents,
+            compile=compiled,
+            unpack=unpacker(learner),
+            reduce=reduce,
+        )
+        for _ in range(3):
+            update(data, rows, cols)
+        return [p.detach().clone() for p in params]
+
+    other = stored.clone()
+    other[:, 2:4, 19] += 5.0  # run 1's rewards change (its agents are columns 2 and 3)
+    other[:, 2:4, :9] += 0.3  # and its observations
+    for a, b in zip(updated(stored), updated(other), strict=True):
+        per_run = a.shape[0] // runs  # networks (or mixers) of a run: N, or 1
+        mine = slice(per_run, 2 * per_run)
+        assert torch.equal(a[:per_run], b[:per_run]) and torch.equal(
+            a[2 * per_run :], b[2 * per_run :]
+        )
+        assert not torch.equal(a[mine], b[mine])
+
+
+@pytest.mark.parametrize(
+    "learner",
+    [
+        "qmix",
+        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
+        pytest.param("shared", marks=SLOW_IN_DEFAULT),
+    ],
+)
+def test_runs_train_alike_however_many_runs_train_beside_them(learner):
+    few = _trained(learner, "n_agents=3")
+    many = _trained(learner, "n_agents=3", "train.runs=7")
+    for name in ("returns", "lengths", "outcomes", "count"):
+        assert torch.equal(getattr(few.episodes, name), getattr(many.episodes, name)[:3]), name
+    for a, b in zip(few.networks.parameters(), many.networks.parameters(), strict=True):
+        assert torch.equal(a, b[: 3 * 3])
+    # And different seeds really differ.
+    assert not torch.equal(many.networks.weights[0][:3], many.networks.weights[0][3:6])
+
+
+@pytest.mark.parametrize("learner", [pytest.param("vdn", marks=SLOW_IN_DEFAULT), "qmix", "shared"])
+def test_packed_cells_train_as_if_alone(learner, tmp_path):
+    argv = [
+        "train",
+        *SMALL,
+        "train.runs=2",
+        "train.episodes=3",
+        f"train.learner={learner}",
+        f"train.out_dir={tmp_path}",
+        "--no-progress",
+    ]
+    assert_packed_as_alone(argv, "env.w_f", (0, 10), tmp_path)
+
+
+def test_a_shared_network_is_one_per_run_and_deploys_as_n_copies_with_their_indices():
+    core = BatchedDuelingQNet(2, 1, 9, (8,), agent_ids=4, seeds=[5, 6])
+    shared = SharedDuelingQNet(core, 3)
+    obs = torch.rand(7, 2, 3, 9)
+    q = shared(obs)
+    team = shared.deployed()
+    assert (team.n_runs, team.n_agents, team.agent_ids) == (2, 3, 4)
+    assert torch.allclose(team(obs), q, atol=1e-6)
+    # Agent m of a team reads one-hot m after its observation.
+    ids = with_agent_ids(torch.zeros(1, 3, 2), 4)
+    assert torch.equal(ids[0, :, 2:], torch.eye(3, 4))
+    # All agents act on one network: without indices, the same observation, the same values.
+    plain = SharedDuelingQNet(BatchedDuelingQNet(2, 1, 9, (8,)), 3)
+    same = plain(obs[:, :, :1].expand(7, 2, 3, 9))
+    assert torch.equal(same[:, :, 0], same[:, :, 2])
+    told_apart = shared(obs[:, :, :1].expand(7, 2, 3, 9))  # with indices, they may differ
+    assert not torch.equal(told_apart[:, :, 0], told_apart[:, :, 2])
+    with pytest.raises(ValueError, match="padded to 4"):
+        team.select(torch.zeros(1, 5, dtype=torch.long))
