@@ -398,6 +398,17 @@ CONFIG_VALUES = [
     T("range-goal-line", "env.goal_line_x=700", "env.goal_line_x"),
     # choices
     T("choice-loss", "train.loss=l1", "train.loss"),
+    # SPEC §1 "Learners"
+    T("choice-learner", "train.learner=coma", "train.learner"),
+    T("learner-agent-ids-not-shared", "train.agent_ids=10", "train.agent_ids"),
+    T("learner-team-over-agent-ids", "train.learner=shared train.agent_ids=3", "n_agents"),
+    T(
+        "learner-test-team-over-agent-ids",
+        "train.learner=shared train.agent_ids=5 train.eval_team_sizes=[3,6]",
+        "train.eval_team_sizes",
+    ),
+    T("learner-double-dqn-team", "train.learner=qmix train.double_dqn=true", "train.double_dqn"),
+    T("range-mixing-embed", "train.learner=qmix train.mixing_embed=0", "train.mixing_embed"),
     T("choice-task", "task=chess", "task"),
     T("choice-backend", "self_assembly_quick env.backend=ode", "env.backend"),
     T("pymunk-on-cuda", "self_assembly_quick env.backend=pymunk train.device=cuda", "env.backend"),
@@ -868,6 +879,9 @@ ARGUMENTS = [
     BENCH("bench-study-runs-0", "--study-runs 0", "--study-runs"),
     BENCH("bench-device-tpu", "--device tpu", "--device"),
     BENCH("bench-breakdown-env-only", "--breakdown", "--breakdown"),
+    BENCH("bench-learners-unknown", "--learners iql,coma", "--learners"),
+    BENCH("bench-learners-twice", "--learners vdn,vdn", "--learners"),
+    BENCH("bench-learners-env-only", "--learners vdn", "--learners"),
     BENCH("bench-only-bogus", "--only gpu", "--only", argparse=True),
     RENDER("render-no-out", "", "--out", argparse=True),
     C("report-unknown-option", "report {study} --bogus", "--bogus", argparse=True),

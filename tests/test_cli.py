@@ -192,6 +192,161 @@ def test_bench_rejects_bad_arguments(tmp_path):
     assert main(["bench", "--device", "cuda0"]) == 2
 
 
+def test_bench_learners_option_parses_and_refuses_a_bad_value_in_one_line(monkeypatch, capsys):
+    import sosrl.cli.bench as bench
+
+    assert bench._learners("iql, vdn,qmix,shared") == ["iql", "vdn", "qmix", "shared"]
+    assert bench._learners("shared,iql") == ["shared", "iql"]  # timed in the order given
+
+    def guard(*args, **kwargs):
+        raise AssertionError("the benchmark started: the input was not refused before it")
+
+    monkeypatch.setattr(bench, "_train_part", guard)
+    monkeypatch.setattr(bench, "_env_part", guard)
+    for value, message in (
+        ("iql,coma", "--learners: must be one of ('iql', 'vdn', 'qmix', 'shared') (got 'coma')"),
+        ("IQL", "--learners: must be one of"),
+        ("vdn,vdn", "--learners: names a learner twice (got 'vdn')"),
+        (",", "--learners: expected comma-separated learners"),
+    ):
+        assert main(["bench", "--only", "train", "--learners", value]) == 2, value
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, (value, err)
+    assert main(["bench", "--only", "env", "--learners", "vdn"]) == 2
+    err = capsys.readouterr().err
+    assert "--learners: times the trainer: drop --only env" in err and err.count("\n") == 1
+
+
+def train_table_line(r: dict, stock: dict, floor: dict) -> str:
+    """The line of ``sosrl bench --tables`` for a box-pushing trainer row ``r``, from the rows'
+    own numbers: against the stock loop and the floor it was timed in turns with."""
+    learner = r["name"].removeprefix("sosrl_").removesuffix("_compiled")
+    label = ", ".join(["sosrl", learner] + ["compiled"] * r["name"].endswith("_compiled"))
+    return (
+        f"| {label} | box_pushing, {r['agents']} | {r['runs']} | {r['run_steps_per_s']:,.0f} "
+        f"| {r['ms_per_step']:.2f} | {r['run_steps_per_s'] / stock['run_steps_per_s']:.1f} "
+        f"| {floor['ms_per_step'] / r['ms_per_step']:.2f} |"
+    )
+
+
+def test_bench_learner_rows_go_to_the_json_and_the_tables_eager_and_compiled(
+    tmp_path, monkeypatch, capsys
+):
+    """The wiring of --learners, with the timings replaced by known ones: each learner's
+    trainer is timed at the summary's R (100), compiled too, beside a floor of its own; its rows
+    reach the JSON and the tables, and the summary stays that of the plain trainer rows."""
+    import sosrl.cli.bench as bench
+    from sosrl.bench.training import row, row_name
+
+    calls = []
+
+    def side_by_side(
+        runs, agents=5, device="cpu", min_time=2.0, compile=False, task="box_pushing", learner=None
+    ):
+        calls.append((runs, compile, task, learner))
+        timed = {}
+        for compiled in (False, True) if compile else (False,):
+            for base in ("floor", "sosrl"):
+                name = row_name(base, learner, compiled)
+                seconds = 1e-3 * (1 + len(calls) + 3 * len(timed))  # distinct, known
+                timed[name] = row(name, runs, agents, device, seconds, task)
+        return timed
+
+    monkeypatch.setattr(bench, "require_compiler", lambda device, field: None)
+    monkeypatch.setattr(
+        bench, "bench_stock", lambda n, device, min_time: row("stock_torchrl", 1, n, device, 0.05)
+    )
+    monkeypatch.setattr(bench, "bench_side_by_side", side_by_side)
+    monkeypatch.setattr(bench, "_assembly_part", lambda runs, args, min_time: [])
+    monkeypatch.setattr(bench, "_study_part", lambda args, min_time: ([], {}))
+    path = tmp_path / "bench.json"
+    learners = ["iql", "vdn", "qmix", "shared"]
+    argv = ["bench", "--only", "train", "--runs", "1,100,1000", "--agents", "3", "--compile"]
+    argv += ["--learners", ",".join(learners), "--json", str(path)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert calls == [(r, True, "box_pushing", None) for r in (1, 100, 1000)] + [
+        (100, True, "box_pushing", learner) for learner in learners
+    ]
+    data = json.loads(path.read_text())
+    rows = data["results"]
+    names = [(r["name"], r["runs"]) for r in rows]
+    ours = [
+        (row_name(base, learner, compiled), 100)
+        for learner in learners
+        for base in ("sosrl", "floor")
+        for compiled in (False, True)
+    ]
+    assert names[: -len(ours)] == [("stock_torchrl", 1)] + [
+        (name, r)
+        for r in (1, 100, 1000)
+        for name in ("sosrl", "sosrl_compiled", "floor", "floor_compiled")
+    ]
+    assert names[-len(ours) :] == ours
+    for r in rows:
+        assert_train_row(r)
+        assert (r["agents"], r["task"]) == (3, "box_pushing"), r
+    timed = {r["name"]: r for r in rows if r["runs"] == 100}
+    stock = rows[0]
+    assert data["summary_runs"] == 100  # the summary is the plain trainer's, as without
+    assert data["speedup_vs_stock"] == timed["sosrl"]["run_steps_per_s"] / stock["run_steps_per_s"]
+    assert (
+        data["fraction_of_floor"] == timed["floor"]["ms_per_step"] / timed["sosrl"]["ms_per_step"]
+    )
+    capsys.readouterr()
+    assert main(["bench", "--tables", str(path)]) == 0
+    tables = capsys.readouterr().out
+    for learner in learners:
+        for compiled in (False, True):
+            r = timed[row_name("sosrl", learner, compiled)]
+            floor = timed[row_name("floor", learner, compiled)]  # compiled alike
+            assert train_table_line(r, stock, floor) in tables.splitlines(), r
+            label = "floor, beside sosrl, " + learner + ", compiled" * compiled
+            assert f"| {label} | box_pushing, 3 | 100 | {floor['run_steps_per_s']:,.0f} |" in tables
+            # printed as the trainer rows are: against the eager floor of its own group
+            eager_floor = timed[row_name("floor", learner)]
+            label = f"sosrl, {learner}" + ", compiled" * compiled
+            printed = (
+                f"{label:<26}{100:>6}{r['run_steps_per_s']:>14,.0f}{r['ms_per_step']:>10.2f}"
+                f"{r['run_steps_per_s'] / stock['run_steps_per_s']:>10.1f}"
+                f"{eager_floor['ms_per_step'] / r['ms_per_step']:>13.2f}"
+            )
+            assert printed in out.splitlines(), printed
+        fraction = floor["ms_per_step"] / r["ms_per_step"]
+        assert f"compiled floor / compiled sosrl, {learner}: {fraction:.2f}" in out
+
+
+@pytest.mark.parametrize(
+    "learners", ["vdn", pytest.param("iql,vdn,qmix,shared", marks=pytest.mark.slow)]
+)
+def test_bench_times_each_learner_as_the_trainer_rows(tmp_path, monkeypatch, capsys, learners):
+    """Measured: each learner's trainer timed beside its floor as the trainer rows are (the
+    self-assembly and study parts are left out, to keep it short)."""
+    import sosrl.cli.bench as bench
+
+    monkeypatch.setattr(bench, "_assembly_part", lambda runs, args, min_time: [])
+    monkeypatch.setattr(bench, "_study_part", lambda args, min_time: ([], {}))
+    path = tmp_path / "bench.json"
+    argv = ["bench", "--quick", "--only", "train", "--runs", "1", "--agents", "2"]
+    argv += ["--learners", learners, "--json", str(path)]
+    assert main(argv) == 0
+    data = json.loads(path.read_text())
+    rows = data["results"]
+    for r in rows:
+        assert_train_row(r)
+        assert (r["agents"], r["task"], r["device"]) == (2, "box_pushing", "cpu"), r
+    names = [(r["name"], r["runs"]) for r in rows]
+    ours = [(f"{b}_{learner}", 1) for learner in learners.split(",") for b in ("sosrl", "floor")]
+    assert names == [("stock_torchrl", 1), ("sosrl", 1), ("floor", 1), *ours]
+    capsys.readouterr()
+    assert main(["bench", "--tables", str(path)]) == 0
+    tables = capsys.readouterr().out.splitlines()
+    timed = {r["name"]: r for r in rows[1:]}
+    for learner in learners.split(","):
+        r, floor = timed[f"sosrl_{learner}"], timed[f"floor_{learner}"]
+        assert train_table_line(r, rows[0], floor) in tables, (r, tables)
+
+
 def test_train_writes_a_run_directory_with_tensorboard_logs(tmp_path, capsys):
     from helpers import EASY_LAYOUT
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -2,6 +2,7 @@
 monotonic mixer, and the independence of runs for every learner."""
 
 import functools
+import math
 
 import pytest
 import torch
@@ -251,3 +252,113 @@ def test_a_shared_network_is_one_per_run_and_deploys_as_n_copies_with_their_indi
     assert not torch.equal(told_apart[:, :, 0], told_apart[:, :, 2])
     with pytest.raises(ValueError, match="padded to 4"):
         team.select(torch.zeros(1, 5, dtype=torch.long))
+
+
+def test_qmix_is_refused_for_a_task_without_a_state(monkeypatch):
+    import dataclasses
+
+    from sosrl.config import ConfigError
+    from sosrl.envs import registry
+
+    stateless = dataclasses.replace(registry.TASKS["box_pushing"], state=False)
+    monkeypatch.setitem(registry.TASKS, "box_pushing", stateless)
+    with pytest.raises(ConfigError, match=r"train\.learner: .*offers none"):
+        load_config("box_pushing", ["train.learner=qmix"])
+    load_config("box_pushing", ["train.learner=vdn"])  # a sum needs no state
+
+
+@pytest.mark.parametrize("task", ["box_pushing", "self_assembly"])
+def test_every_agent_observes_the_state_the_mixer_reads(task):
+    """QMIX's state is agent 0's observation (SPEC §1): every agent's must be the same."""
+    from sosrl.envs.registry import TASKS, make_env
+
+    assert TASKS[task].state
+    env = make_env(task, 4, 3, seed=0)
+    td = env.rollout(5)
+    obs = td["next", "agents", "observation"]  # [E, T, N, F]
+    assert torch.equal(obs, obs[..., :1, :].expand_as(obs))
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize(
+    "learner",
+    [
+        "qmix",
+        pytest.param("shared", marks=SLOW_IN_DEFAULT),
+        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
+    ],
+)
+def test_a_training_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_result(
+    learner, tmp_path, monkeypatch
+):
+    """The checkpoint holds what the learner trains: its mixer and target mixer too."""
+    import sosrl.trainers.iql as trainer
+
+    extra = ["train.agent_ids=4"] if learner == "shared" else []
+    cfg = load_config(
+        "box_pushing",
+        [*SMALL, f"train.learner={learner}", "train.checkpoint_every=60", *extra],
+    )
+    whole = train(cfg)
+    save = trainer.save_checkpoint
+
+    def save_and_stop(learner_, path):
+        save(learner_, path)
+        raise _Stop
+
+    monkeypatch.setattr(trainer, "save_checkpoint", save_and_stop)
+    with pytest.raises(_Stop):
+        train(cfg, checkpoint=tmp_path / "checkpoint.pt")
+    monkeypatch.undo()
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert state["env_steps"] == 60
+    steps = []
+    step = trainer.iteration
+    monkeypatch.setattr(trainer, "iteration", lambda *a, **k: steps.append(1) or step(*a, **k))
+    resumed = train(cfg, checkpoint=tmp_path / "checkpoint.pt", resume=True)
+    assert len(steps) == whole.env_steps - 60 > 0  # it went on from the checkpoint
+    assert _same_training(whole, resumed)
+
+
+def test_a_shared_run_with_agent_indices_trains_tests_and_plays_from_the_cli(tmp_path, capsys):
+    from sosrl.cli import main
+    from sosrl.modules import load_networks
+
+    argv = [
+        "train",
+        *SMALL,
+        "train.runs=2",
+        "train.learner=shared",
+        "train.agent_ids=4",
+        "train.eval_every=3",
+        "train.eval_team_sizes=[1,4]",
+        f"train.out_dir={tmp_path}",
+        "train.name=shared",
+        "--no-progress",
+    ]
+    assert main(argv) == 0
+    run = tmp_path / "shared"
+    nets = load_networks(run / "networks.pt")
+    assert (nets.n_runs, nets.n_agents, nets.agent_ids) == (2, 2, 4)
+    # A run's two agents are copies of its one network (they differ by their index alone).
+    assert all(torch.equal(p[0], p[1]) for p in nets.parameters())
+    assert main(["eval", str(run), "--team-sizes", "1,3,4", "--sets", "2", "--episodes", "2",
+                 "--no-progress"]) == 0  # fmt: skip
+    assert main(["play", str(run), "--team-size", "3", "--out", str(tmp_path / "a.gif")]) == 0
+    assert main(["doctor", str(run)]) == 0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tb"))
+    events.Reload()
+    losses = [e.value for e in events.Scalars("train/loss")]  # one mean over the run's agents
+    assert losses and all(math.isfinite(v) for v in losses[1:])
+    capsys.readouterr()
+    # Larger teams than the indices hold are refused in one line, before anything is played.
+    assert main(["eval", str(run), "--team-sizes", "5", "--force", "--no-progress"]) == 2
+    assert main(["play", str(run), "--team-size", "5", "--out", str(tmp_path / "b.gif")]) == 2
+    err = capsys.readouterr().err
+    assert "--team-sizes" in err and "--team-size" in err and "padded to 4" in err
+    assert not (tmp_path / "b.gif").exists()

@@ -419,6 +419,26 @@ def test_the_learning_curves_of_forty_cells_fit_their_figure_with_the_legend_bes
         assert beside, draw.__name__
 
 
+def test_the_learners_study_preset_plans_every_learner_at_every_team_size():
+    study = load_study("box_pushing_learners")
+    learners = ("iql", "vdn", "qmix", "shared")
+    for scale in ("quick", "medium", "paper"):
+        cells = plan(study, scale, [])
+        sizes = sorted({c.config.n_agents for c in cells})
+        assert len(cells) == len(learners) * len(sizes), scale
+        for learner in learners:  # every learner at every team size of the scale
+            mine = [c for c in cells if c.config.train.learner == learner]
+            assert sorted(c.config.n_agents for c in mine) == sizes, (scale, learner)
+        # the authors' implementation, trained alike but for the learner
+        authors = load_config("box_pushing_authors")
+        for c in cells:
+            assert c.config.env == authors.env, c.id
+    paper = plan(study, "paper", [])
+    assert sorted({c.config.n_agents for c in paper}) == list(range(1, 11))
+    for c in plan(study, "medium", []):  # as the ablation's medium: 48 runs, 30,000 env steps
+        assert (c.config.train.runs, c.config.train.env_steps) == (48, 30_000), c.id
+
+
 def test_the_authors_study_presets_plan():
     for name in ("box_pushing_authors_team_sizes", "box_pushing_authors_ablation"):
         study = load_study(name)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from sosrl.bench.breakdown import PHASES
+from sosrl.bench.training import LEARNERS, row_name
 
 ROW_LABELS = {
     "stock_torchrl": "stock TorchRL IQL",
@@ -21,6 +22,12 @@ ROW_LABELS = {
     "study_one_by_one": "5 W_f cells one by one",
     "study_packed_compiled": "5 W_f cells packed, compiled",
     "study_one_by_one_compiled": "5 W_f cells one by one, compiled",
+}
+ROW_LABELS |= {  # the rows of --learners: each learner's trainer, and the floor timed with it
+    row_name(base, learner, compiled): label + f", {learner}" + (", compiled" * compiled)
+    for base, label in (("sosrl", "sosrl"), ("floor", "floor, beside sosrl"))
+    for learner in LEARNERS
+    for compiled in (False, True)
 }
 
 

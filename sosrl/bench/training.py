@@ -9,6 +9,10 @@ step of each of the run's N agents.
   frame per batch, a ``TensorDictReplayBuffer``, one update per env step.
 * ``sosrl``: :func:`sosrl.trainers.iql.iteration` over the trainer's own collector, R runs.
 * ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of the update).
+* ``sosrl_<learner>`` (and ``sosrl_<learner>_compiled``): the same trainer with
+  ``train.learner`` set (:data:`LEARNERS`: ``iql``, ``vdn``, ``qmix``, ``shared``), each timed in
+  turns with a floor of its own, ``floor_<learner>`` (``floor_<learner>_compiled``): the same
+  bare IQL arithmetic as ``floor``, the common yardstick of every learner.
 * ``floor``: the bare batched update arithmetic for the same R × N networks — forward, target
   forward, TD target, squared loss, backward and Adam on ready-made tensors, nothing else.
 * ``floor_compiled``: the same with its forward and backward pass compiled, as the compiled
@@ -20,10 +24,12 @@ the ratios of their times are not moved by the drift of a shared machine's speed
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from typing import get_args, get_type_hints
 
 import torch
 import torch._dynamo
@@ -37,7 +43,7 @@ from sosrl.bench.envs import sync
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import N_ACTIONS
-from sosrl.experiment import load_config
+from sosrl.experiment import TrainConfig, load_config
 from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.trainers.components import MULTI_AGENT_KEYS, compile_with_backward, make_optimizer
 from sosrl.trainers.iql import iteration
@@ -120,6 +126,15 @@ def row(
 PAPER_AGENTS = {"box_pushing": 5, "self_assembly": 12}
 """The team sizes the training rows are timed at by default (SPEC §1's networks for each)."""
 
+LEARNERS: tuple[str, ...] = get_args(get_type_hints(TrainConfig)["learner"])
+"""The values of ``train.learner`` (SPEC §1 "Learners"), read off the config's schema."""
+
+
+def row_name(base: str, learner: str | None = None, compile: bool = False) -> str:
+    """A training row's name: ``base`` (``sosrl``, ``floor``), then ``_<learner>`` for a row of
+    one learner's group (:func:`bench_side_by_side` with ``learner``), then ``_compiled``."""
+    return base + (f"_{learner}" if learner else "") + ("_compiled" if compile else "")
+
 
 def bench_config(
     task: str, runs: int, agents: int, device: str, compile: bool = False, extra: Sequence[str] = ()
@@ -198,19 +213,23 @@ def sosrl_loop(
     device: str = "cpu",
     compile: bool = False,
     task: str = "box_pushing",
+    learner: str | None = None,
 ) -> Loop:
     """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs
-    (with ``compile``, ``train.compile=true``; compilation happens in the warm-up)."""
-    cfg = bench_config(task, runs, agents, device, compile)
-    learner = build_learner(cfg)
-    batches = iter(learner.collector)
+    (with ``compile``, ``train.compile=true``; compilation happens in the warm-up). With
+    ``learner``, the trainer of ``train.learner=<learner>``, named ``sosrl_<learner>``; without,
+    the config's own learner (IQL), named ``sosrl``."""
+    extra = [f"train.learner={learner}"] if learner else []
+    cfg = bench_config(task, runs, agents, device, compile, extra)
+    trainer = build_learner(cfg)
+    batches = iter(trainer.collector)
 
     def step() -> None:
-        iteration(learner, next(batches), cfg.train.batch_size)
+        iteration(trainer, next(batches), cfg.train.batch_size)
 
-    name = "sosrl_compiled" if compile else "sosrl"
     # Warm-up past the first updates (and, compiled, past compilation).
-    return Loop(name, runs, step, warmup=100, close=learner.collector.shutdown)
+    name = row_name("sosrl", learner, compile)
+    return Loop(name, runs, step, warmup=100, close=trainer.collector.shutdown)
 
 
 def floor_loop(
@@ -282,24 +301,27 @@ def bench_side_by_side(
     min_time: float = 2.0,
     compile: bool = False,
     task: str = "box_pushing",
+    learner: str | None = None,
 ) -> dict[str, TrainBenchResult]:
     """The floor and sosrl's trainer (and, with ``compile``, the compiled floor and trainer) at
     R runs of ``task`` (its paper networks), timed in turns (:func:`time_side_by_side`) so that
     their ratios are measured at one machine speed. ``min_time`` seconds per loop. Keyed by row
-    name."""
+    name.
+
+    With ``learner``, the trainer is that of ``train.learner=<learner>`` and the rows are named
+    for it (:func:`row_name`: ``sosrl_vdn``, ``floor_vdn``, ``sosrl_vdn_compiled``, ...); the
+    floor is the same bare IQL arithmetic whatever the learner, timed in turns with it."""
     if compile:  # compiled afresh, as a training process would, not beside the graphs of
         torch._dynamo.reset()  # other sizes (whose guards would be checked first)
     cfg = bench_config(task, runs, agents, device)
     one_world = make_env(task, 1, agents, cfg.env)  # the sizes, read off the env's specs
     features = one_world.observation_spec["agents", "observation"].shape[-1]
     shapes = {"features": features, "hidden": cfg.train.hidden, "batch": cfg.train.batch_size}
-    loops = [
-        floor_loop(runs, agents, device, **shapes),
-        sosrl_loop(runs, agents, device, task=task),
-    ]
-    if compile:
-        loops.append(floor_loop(runs, agents, device, compile=True, **shapes))
-        loops.append(sosrl_loop(runs, agents, device, compile=True, task=task))
+    loops = []
+    for compiled in (False, True) if compile else (False,):
+        floor = floor_loop(runs, agents, device, compile=compiled, **shapes)
+        loops.append(dataclasses.replace(floor, name=row_name("floor", learner, compiled)))
+        loops.append(sosrl_loop(runs, agents, device, compiled, task, learner))
     try:
         seconds = time_side_by_side(loops, min_time, device)
     finally:

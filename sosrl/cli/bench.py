@@ -14,6 +14,9 @@ row's one-by-one time over its packed time); with ``--compile``, also
 compiled, as the trainer's are) and ``packed_speedup_compiled``. ``--breakdown`` adds
 ``breakdown``: for the trainer (and, with ``--compile``, the compiled one) at that R, the
 milliseconds of each phase of a step beside the floor's (:mod:`sosrl.bench.breakdown`).
+``--learners iql,vdn,qmix,shared`` adds the trainer of each ``train.learner`` at that R (and,
+with ``--compile``, compiled), each timed in turns with a floor of its own: rows
+``sosrl_<learner>`` and ``floor_<learner>`` (:func:`sosrl.bench.training.row_name`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import json
 import platform
 import shlex
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -32,7 +36,15 @@ from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.packing import bench_packing
 from sosrl.bench.tables import markdown
-from sosrl.bench.training import PAPER_AGENTS, bench_side_by_side, bench_stock
+from sosrl.bench.training import (
+    LEARNERS,
+    PAPER_AGENTS,
+    TrainBenchResult,
+    bench_config,
+    bench_side_by_side,
+    bench_stock,
+    row_name,
+)
 from sosrl.cli.common import output_path, require_compiler, require_device
 from sosrl.config import ConfigError
 from sosrl.errors import ArtifactError
@@ -68,6 +80,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         action="store_true",
         help="also time each phase of one trainer step (collector, policy, env, replay buffer, "
         "episode log, update, ...) beside the floor, at R = 100 (or the largest R given)",
+    )
+    p.add_argument(
+        "--learners",
+        default="",
+        help="also time the trainer of each of these train.learner values (comma-separated, of "
+        f"{','.join(LEARNERS)}) at R = 100 (or the largest R given), each in turns with the "
+        "floor, compiled too with --compile (default: none)",
     )
     p.add_argument(
         "--compile",
@@ -106,6 +125,25 @@ def _counts(text: str, field: str) -> list[int]:
     return values
 
 
+def _learners(text: str) -> list[str]:
+    """The learners of ``--learners``: known ``train.learner`` values, each once."""
+    values = [s.strip() for s in text.split(",") if s.strip()]
+    if not values:
+        raise ConfigError("--learners", text, f"expected comma-separated learners of {LEARNERS}")
+    for value in values:
+        if value not in LEARNERS:
+            raise ConfigError("--learners", value, f"must be one of {LEARNERS}")
+        if values.count(value) > 1:
+            raise ConfigError("--learners", value, "names a learner twice")
+    return values
+
+
+def summary_runs(runs: list[int]) -> int:
+    """The R of the summary ratios, ``--breakdown`` and ``--learners``: 100 where it is timed
+    (the issue's marks are stated at R = 100), else the largest R given."""
+    return 100 if 100 in runs else max(runs)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.tables:
         path = Path(args.tables)
@@ -130,9 +168,24 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--breakdown", "--only env", "times a trainer step: drop --only env")
     if args.agents < 1:
         raise ConfigError("--agents", args.agents, "must be an integer >= 1")
+    learners = _learners(args.learners) if args.learners else []
+    if learners and args.only == "env":
+        raise ConfigError("--learners", "--only env", "times the trainer: drop --only env")
     require_device(args.device, "--device")
     if args.compile:
         require_compiler(args.device, "--compile")
+    for learner in learners:  # what a learner needs of the team, refused before any timing
+        try:
+            bench_config(
+                "box_pushing",
+                summary_runs(runs),
+                args.agents,
+                args.device,
+                args.compile,
+                [f"train.learner={learner}"],
+            )
+        except ConfigError as err:
+            raise ConfigError("--learners", learner, err.reason) from None
     torch.set_num_threads(args.threads)
     min_time = 0.25 if args.quick else 2.0
     rows: list[dict] = []
@@ -140,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
     if args.only in (None, "env"):
         rows += _env_part(sizes, args, min_time)
     if args.only in (None, "train"):
-        train_rows, summary = _train_part(runs, args, min_time)
+        train_rows, summary = _train_part(runs, args, min_time, learners)
         rows += train_rows
         rows += _assembly_part(assembly_runs, args, min_time)
         study_rows, speedups = _study_part(args, min_time)
@@ -203,7 +256,7 @@ def _env_part(sizes: list[int], args: argparse.Namespace, min_time: float) -> li
 
 
 def _train_part(
-    runs: list[int], args: argparse.Namespace, min_time: float
+    runs: list[int], args: argparse.Namespace, min_time: float, learners: Sequence[str] = ()
 ) -> tuple[list[dict], dict[str, object]]:
     dev, n = args.device, args.agents
     stock = bench_stock(n, device=dev, min_time=min_time)
@@ -241,8 +294,10 @@ def _train_part(
             print(f"{label:<20}{r:>6}{f.run_steps_per_s:>14,.0f}{f.ms_per_step:>10.2f}")
         if r in of_compiled_floor:
             print(f"{'':<20}{'':>6}  compiled floor / compiled sosrl: {of_compiled_floor[r]:.2f}")
+    at = summary_runs(runs)
+    if learners:
+        rows += _learners_part(learners, at, stock, args, min_time)
     eager = ratios["sosrl"]
-    at = 100 if 100 in eager else max(eager)  # the issue's marks are stated at R = 100
     summary: dict[str, object] = {
         "speedup_vs_stock": eager[at][0],
         "fraction_of_floor": eager[at][1],
@@ -259,6 +314,49 @@ def _train_part(
         _print_breakdown(steps)
         summary["breakdown"] = [b.to_json() for b in steps]
     return rows, summary
+
+
+def _learners_part(
+    learners: Sequence[str],
+    runs: int,
+    stock: TrainBenchResult,
+    args: argparse.Namespace,
+    min_time: float,
+) -> list[dict]:
+    """The trainer of each ``train.learner`` at R = ``runs`` (eager, and compiled with
+    ``--compile``), each timed in turns with a floor of its own (the same bare IQL arithmetic),
+    printed as the trainer rows are: against the stock loop and the eager floor, and the
+    compiled trainer against the compiled floor on a line of its own."""
+    dev, n = args.device, args.agents
+    rows = []
+    title = f"learners (N = {n})"
+    print(
+        f"\n{title:<26}{'runs':>6}{'run-steps/s':>14}{'ms/step':>10}"
+        f"{'vs stock':>10}{'floor/sosrl':>13}"
+    )
+    modes = (False, True) if args.compile else (False,)
+    for learner in learners:
+        timed = bench_side_by_side(runs, n, dev, min_time, compile=args.compile, learner=learner)
+        ours = [timed[row_name("sosrl", learner, c)] for c in modes]
+        floors = [timed[row_name("floor", learner, c)] for c in modes]
+        for result, compiled in zip(ours, modes, strict=True):
+            speedup = result.run_steps_per_s / stock.run_steps_per_s
+            fraction = floors[0].ms_per_step / result.ms_per_step
+            label = f"sosrl, {learner}" + (", compiled" if compiled else "")
+            print(
+                f"{label:<26}{runs:>6}{result.run_steps_per_s:>14,.0f}"
+                f"{result.ms_per_step:>10.2f}{speedup:>10.1f}{fraction:>13.2f}"
+            )
+        for result, compiled in zip(floors, modes, strict=True):
+            label = "floor (compiled)" if compiled else "floor"
+            print(
+                f"{label:<26}{runs:>6}{result.run_steps_per_s:>14,.0f}{result.ms_per_step:>10.2f}"
+            )
+        if args.compile:
+            fraction = floors[1].ms_per_step / ours[1].ms_per_step
+            print(f"{'':<26}{'':>6}  compiled floor / compiled sosrl, {learner}: {fraction:.2f}")
+        rows += [r.to_json() for r in (*ours, *floors)]
+    return rows
 
 
 def _assembly_part(runs: list[int], args: argparse.Namespace, min_time: float) -> list[dict]:

@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(OPTIONS.get(err.field, err.field), err.value, err.reason) from None
     require_device(args.device, "--device")
     cfg, _, summary = read_run(run_dir)
-    spec.check_layout(cfg.env, "--team-sizes")
+    spec.check_team_sizes(cfg, "--team-sizes")
     if args.device != "cpu" and getattr(cfg.env, "backend", "torch") == "pymunk":
         raise ConfigError("--device", args.device, "the run's pymunk back-end runs on the CPU only")
     if args.sets is None:  # SPEC §4: the task's own count

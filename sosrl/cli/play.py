@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     n = cfg.n_agents if args.team_size is None else args.team_size
     if n < 1:
         raise ConfigError("--team-size", n, "must be an integer >= 1")
-    EvalConfig(team_sizes=(n,)).check_layout(cfg.env, "--team-size")
+    EvalConfig(team_sizes=(n,)).check_team_sizes(cfg, "--team-size")
     scores = greedy_scores(summary)
     chosen = int(scores.argmax()) if args.run is None else args.run
     if not 0 <= chosen < cfg.train.runs:

@@ -43,7 +43,7 @@ QUICK_PRESET = "box_pushing_quick"
 def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
     p = sub.add_parser(
         name,
-        help="train R independent runs of a team by IQL",
+        help="train R independent runs of a team by IQL (or VDN, QMIX, shared: train.learner)",
         description="Train cfg.train.runs independent runs (seeds) of a team of n_agents by "
         f"independent deep Q-learning. With no config the quick preset {QUICK_PRESET!r} runs. "
         "A list for a reward parameter or the time limit (env.w_f=[0,1,10]) trains one run "

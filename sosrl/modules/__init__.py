@@ -1,7 +1,9 @@
-"""Per-(run, agent) dueling Q-networks as TensorDict modules, usable by any TorchRL code."""
+"""Per-(run, agent) dueling Q-networks as TensorDict modules, usable by any TorchRL code: one
+network per agent, one shared by a run's agents, and per-run value mixers."""
 
-from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing, with_agent_ids
 from sosrl.modules.exploration import PerRunEGreedyModule
+from sosrl.modules.mixers import PerRunQMixer
 from sosrl.modules.policy import (
     TensorOutModule,
     exploration,
@@ -11,11 +13,14 @@ from sosrl.modules.policy import (
     q_net_for_env,
 )
 from sosrl.modules.saving import load_networks, save_networks
+from sosrl.modules.shared import SharedDuelingQNet
 
 __all__ = [
     "BatchedDuelingQNet",
     "CompiledActing",
     "PerRunEGreedyModule",
+    "PerRunQMixer",
+    "SharedDuelingQNet",
     "TensorOutModule",
     "exploration",
     "exploring_policy",
@@ -24,4 +29,5 @@ __all__ = [
     "q_actor",
     "q_net_for_env",
     "save_networks",
+    "with_agent_ids",
 ]

@@ -88,12 +88,21 @@ class EvalConfig:
             f"must be one of {list(SELECTIONS)}",
         )
 
-    def check_layout(self, env: Any, field: str = "team_sizes") -> None:
-        """Refuse test team sizes that the layout of ``env`` (a task's env config) cannot
-        hold (see ``largest_team``), before any test is played."""
-        largest = env.largest_team()
+    def check_team_sizes(self, cfg: ExperimentConfig, field: str = "team_sizes") -> None:
+        """Refuse test team sizes that the trained run ``cfg`` cannot field, before any test
+        is played: more agents than its layout holds (see ``largest_team``), or than its
+        networks' agent-index inputs are padded to (``train.agent_ids``, SPEC §1)."""
+        largest = cfg.env.largest_team()
         too_big = [n for n in self.team_sizes if largest is not None and n > largest]
         check(not too_big, field, self.team_sizes, f"this layout holds at most {largest} agents")
+        ids = cfg.train.agent_ids
+        too_big = [n for n in self.team_sizes if ids and n > ids]
+        check(
+            not too_big,
+            field,
+            self.team_sizes,
+            f"the networks' agent-index inputs are padded to {ids} agents (train.agent_ids)",
+        )
 
 
 def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
@@ -130,7 +139,7 @@ def evaluate_run(
     then one transfer row per (noise level, test team size), noise levels outer."""
     spec.validate()
     cfg, networks, summary = read_run(run_dir)
-    spec.check_layout(cfg.env)
+    spec.check_team_sizes(cfg)
     rows = [greedy_row(cfg, summary)]
     sizes: Sequence[int] = spec.team_sizes or (cfg.n_agents,)
     if spec.select == "best":

@@ -114,7 +114,7 @@ def planned(
     cells = [_placed(c, study_dir) for c in plan(study, scale, overrides)]
     spec = study.at(scale)[2]
     for cell in cells:  # the tests after training must be playable too
-        spec.check_layout(cell.config.env, "eval.team_sizes")
+        spec.check_team_sizes(cell.config, "eval.team_sizes")
     marker = study_dir / STUDY_RECORD
     if marker.is_file() and not _same_record(load_yaml(marker), _record(study, scale, overrides)):
         other = "holds a different study (or scale, or overrides); choose --out"

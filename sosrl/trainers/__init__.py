@@ -1,4 +1,5 @@
-"""Independent deep Q-learning of many runs in one process (SPEC §1)."""
+"""Deep Q-learning of many runs in one process (SPEC §1): independent learners, VDN, QMIX and
+shared networks (`train.learner`)."""
 
 from sosrl.trainers.iql import TrainResult, train
 
