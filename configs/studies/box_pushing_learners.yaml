@@ -33,9 +33,7 @@ scales:
       episodes: 10
       max_steps: 201
   medium:           # the ablation's medium budget: 48 runs a cell (a SEM of at most about 7
-    grid:           # points), 30,000 env steps a run, at five team sizes
-      n_agents: [1, 2, 3, 5, 10]
-    overrides:
+    overrides:      # points), 30,000 env steps a run, at every team size
       train.runs: 48
       train.episodes: 10000
       train.env_steps: 30000
