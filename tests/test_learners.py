@@ -362,3 +362,58 @@ def test_a_shared_run_with_agent_indices_trains_tests_and_plays_from_the_cli(tmp
     err = capsys.readouterr().err
     assert "--team-sizes" in err and "--team-size" in err and "padded to 4" in err
     assert not (tmp_path / "b.gif").exists()
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("learner", ["vdn", "qmix", "shared"])
+def test_every_learner_trains_on_cuda(learner):
+    from sosrl.trainers.iql import iteration
+    from sosrl.trainers.learner import build_learner
+
+    cfg = load_config(
+        "box_pushing",
+        [
+            *EASY_LAYOUT,
+            "train.runs=3",
+            "n_agents=2",
+            "train.device=cuda",
+            f"train.learner={learner}",
+        ],
+    )
+    built = build_learner(cfg)
+    params = trained_parameters_of(built)
+    start = [p.detach().clone() for p in params]
+    batches = iter(built.collector)
+    for _ in range(40):
+        losses = iteration(built, next(batches), cfg.train.batch_size)[2]
+    built.collector.shutdown()
+    assert losses.device.type == "cuda" and losses.shape == (3,) and losses.isfinite().all()
+    for p, p0 in zip(params, start, strict=True):
+        assert p.device.type == "cuda" and not torch.equal(p, p0)  # every layer trained
+
+
+def trained_parameters_of(built) -> list[torch.Tensor]:
+    """What the optimizer of a built learner steps."""
+    return [p for group in built.optim.param_groups for p in group["params"]]
+
+
+def test_the_qmix_target_mixer_is_copied_with_the_agent_networks():
+    from sosrl.trainers.components import make_target_updater
+
+    networks, loss = team_pieces("qmix")
+    updater = make_target_updater(loss, 3)
+    online = [*loss.mixer_network.parameters()]
+    for step in range(1, 7):
+        with torch.no_grad():
+            for p in [*online, *networks.params.parameters()]:
+                p.add_(1.0)  # everything trained moves every step
+        updater.step()
+        target = loss.target_mixer_network_params.flatten_keys()
+        target_nets = loss.target_local_value_network_params.flatten_keys()
+        copied = all(torch.equal(t, o) for t, o in zip(target.values(), online, strict=True))
+        nets_copied = all(
+            torch.equal(t, o)
+            for t, o in zip(target_nets.values(), networks.params.parameters(), strict=True)
+        )
+        assert copied == nets_copied == (step % 3 == 0), step

@@ -129,7 +129,9 @@ def unpacker(learner: str) -> Callable[[torch.Tensor], TensorDict]:
     return unpack_team if learner in TEAM_LEARNERS else unpack_transitions
 
 
-def per_network_losses(td_loss: torch.Tensor, batch_size: int, runs: int, learner: str):
+def per_network_losses(
+    td_loss: torch.Tensor, batch_size: int, runs: int, learner: str
+) -> torch.Tensor:
     """Each trained network's mean loss over its own mini-batch: ``[R·N]`` for ``iql``, ``[R]``
     for the others (a team's TD errors ``[B, R]``; a shared network's over its N agents'
     ``[B, R, N]`` samples, ``B·N`` of them)."""
