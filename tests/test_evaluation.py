@@ -200,13 +200,22 @@ def test_sosrl_eval_refuses_a_run_directory_whose_files_disagree(trained_run, tm
     foreign = BatchedDuelingQNet(cfg.train.runs, cfg.n_agents, 29, (64, 128))  # self-assembly's
     save_networks(foreign, run / "networks.pt", {"task": "self_assembly"})
     assert main(["eval", str(run)]) == 2
-    assert "networks.pt: (runs, agents, inputs, hidden, actions)" in capsys.readouterr().err
+    assert "networks.pt: (runs, agents, inputs, hidden, actions, agent indices)" in (
+        capsys.readouterr().err
+    )
     wider = BatchedDuelingQNet(
         cfg.train.runs, cfg.n_agents, 10, cfg.train.hidden
     )  # 10 inputs, not 9
     save_networks(wider, run / "networks.pt", {"task": "box_pushing"})
     assert main(["eval", str(run)]) == 2
-    assert "10, (16,), 6) does not match config.yaml's (4, 2, 9, (16,), 6)" in (
+    assert "10, (16,), 6, 0) does not match config.yaml's (4, 2, 9, (16,), 6, 0)" in (
+        capsys.readouterr().err
+    )
+    # networks reading agent indices (train.agent_ids) for a run trained without them
+    indexed = BatchedDuelingQNet(cfg.train.runs, cfg.n_agents, 9, cfg.train.hidden, agent_ids=4)
+    save_networks(indexed, run / "networks.pt", {"task": "box_pushing"})
+    assert main(["eval", str(run)]) == 2
+    assert "9, (16,), 6, 4) does not match config.yaml's (4, 2, 9, (16,), 6, 0)" in (
         capsys.readouterr().err
     )
     shutil.copy(trained_run / "networks.pt", run / "networks.pt")
