@@ -5,7 +5,7 @@
 # mixed by a monotonic network of the box's sensor) and one network per run shared by its agents
 # (shared). Every learner's trained agents act on their own networks alone in every test.
 # `sosrl report` draws the quality of knowledge of every learner in one figure and tables the
-# best team size of each (docs/studies.md#learners).
+# best team size of each (docs/studies.md#learners-does-the-magic-team-size-move-with-the-learner).
 name: box_pushing_learners
 base: box_pushing_authors
 grid:
