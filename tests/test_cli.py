@@ -317,7 +317,7 @@ def test_bench_learner_rows_go_to_the_json_and_the_tables_eager_and_compiled(
 
 
 @pytest.mark.parametrize(
-    "learners", ["vdn", pytest.param("iql,vdn,qmix,shared", marks=pytest.mark.slow)]
+    "learners", [pytest.param(v, marks=pytest.mark.slow) for v in ("vdn", "iql,vdn,qmix,shared")]
 )
 def test_bench_times_each_learner_as_the_trainer_rows(tmp_path, monkeypatch, capsys, learners):
     """Measured: each learner's trainer timed beside its floor as the trainer rows are (the

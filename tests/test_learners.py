@@ -59,7 +59,7 @@ def _same_training(a, b) -> bool:
 @pytest.mark.parametrize(
     "compiled", [False, pytest.param(True, marks=[pytest.mark.slow, needs_compiler])]
 )
-@pytest.mark.parametrize("learner", ["vdn", "shared"])
+@pytest.mark.parametrize("learner", ["vdn", pytest.param("shared", marks=SLOW_IN_DEFAULT)])
 def test_with_one_agent_vdn_and_shared_train_exactly_as_iql(learner, compiled):
     """One agent: the team value is its value, the shared network its own network."""
     one = ["n_agents=1", f"train.compile={str(compiled).lower()}"]
@@ -219,7 +219,14 @@ def test_runs_train_alike_however_many_runs_train_beside_them(learner):
     assert not torch.equal(many.networks.weights[0][:3], many.networks.weights[0][3:6])
 
 
-@pytest.mark.parametrize("learner", [pytest.param("vdn", marks=SLOW_IN_DEFAULT), "qmix", "shared"])
+@pytest.mark.parametrize(
+    "learner",
+    [
+        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
+        "qmix",
+        pytest.param("shared", marks=SLOW_IN_DEFAULT),
+    ],
+)
 def test_packed_cells_train_as_if_alone(learner, tmp_path):
     argv = [
         "train",
