@@ -12,7 +12,7 @@ from sosrl.envs import Outcome
 from sosrl.envs.box_pushing import BoxPushingConfig, BoxPushingEnv
 from sosrl.envs.box_pushing.contact import check_points, contact_along, points_collide
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams, check_point_offsets, step_motion
-from sosrl.envs.box_pushing.layouts import LAYOUTS, authors_wall_points
+from sosrl.envs.box_pushing.layouts import LAYOUTS, authors_wall_points, authors_wide_wall_points
 from sosrl.envs.box_pushing.render import render_frame
 from sosrl.envs.box_pushing.reward import BoxPushingRewards, reward_and_end
 from sosrl.envs.drawing import WALL
@@ -57,6 +57,27 @@ def test_the_authors_walls_are_160_samples_of_seven_walls():
     assert max(p[0] for p in points) < 600  # no wall closes the corridor
 
 
+def test_the_authors_wide_walls_are_their_older_backgrounds_samples():
+    points = authors_wide_wall_points()
+    assert len(points) == len(set(points)) == 868
+    # Their list after column 0 is [(0, 24), (0, 456)]; after column 1 four more entries
+    # (positions 2-5); after column 2 the top wall's three pixels, then the bottom wall's
+    # (positions 6-11): position 10 is the bottom wall's second pixel, (1, 456).
+    assert points[:2] == ((0.0, 24.0), (1.0, 456.0))
+    top = {x for x, y in points if y == 24 and x <= 300}
+    bottom = {x for x, y in points if y == 456 and x <= 300}
+    assert min(top) == 0 and max(top) <= 300 and min(bottom) <= 5 and max(bottom) <= 300
+    funnel = [(x, y) for x, y in points if 300 < x < 450]
+    # y = 0.4x - 96 and y = -0.4x + 576 hold a whole pixel at every 5th column only.
+    assert all(x % 5 == 0 and y in (0.4 * x - 96, -0.4 * x + 576) for x, y in funnel)
+    assert len(funnel) == 43 and (305.0, 454.0) in funnel and (440.0, 80.0) in funnel
+    corridor = [(x, y) for x, y in points if x >= 450]
+    assert {y for _, y in corridor} == {84.0, 396.0}  # 312 px apart: the upright 225 box fits
+    assert min(x for x, _ in corridor) <= 455 and max(x for x, _ in corridor) < 600
+    assert {x for x, y in points if 24 < y < 456 and x < 300} == {20.0}  # the left wall
+    assert LAYOUTS["authors_wide"]["wall_points"] == points
+
+
 def test_the_authors_box_has_their_24_check_points():
     offsets = check_point_offsets((75.0, 30.0), (9, 3))
     along = [75, 56, 37, 18, 0, -18, -37, -56, -75]  # 75 - 18.75 k, truncated towards zero
@@ -83,8 +104,11 @@ def test_one_push_towards_the_goal_sees_the_obstacle_straight_ahead():
     # 110 px behind, within 150 px where |dy| < 102: its points at y = 143..333 lie at angles
     # 138.6°-221.4° (sectors 3 and 4); the goal straight ahead.
     assert obs == [1, 0, 0, 1, 1, 0, 0, 0, -1]
-    # R = 0.2 · (330 - 320) · C_d + 0.1 · (cos 0 - 0.98), C_d = 1.
-    assert td["agents", "reward"][0, 0].item() == pytest.approx(0.2 * 10 + 0.1 * 0.02)
+    # R = 0.2 · (330 - 320) · C_d + 0.1 · (cos 0 - 0.98), C_d = 2.5 (their logged training's).
+    assert td["agents", "reward"][0, 0].item() == pytest.approx(0.2 * 10 * 2.5 + 0.1 * 0.02)
+    # Their older code's C_d = 1 (the ablation's old_distance_scale).
+    _, (old,) = play(authors(distance_scale=1.0), [(0, 1)])
+    assert old["agents", "reward"][0, 0].item() == pytest.approx(0.2 * 10 + 0.1 * 0.02)
 
 
 def test_the_rotation_reward_of_the_authors_is_the_boxs_own_turn():

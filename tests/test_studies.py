@@ -11,6 +11,7 @@ from helpers import EASY_STUDY_LAYOUT
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
+from sosrl.envs.box_pushing.layouts import LAYOUTS
 from sosrl.experiment import load_config
 from sosrl.statistics import best_sizes, curve_with_sem, magic_team_size
 from sosrl.studies.config import load_study, plan
@@ -439,8 +440,26 @@ def test_the_learners_study_preset_plans_every_learner_at_every_team_size():
         assert (c.config.train.runs, c.config.train.env_steps) == (48, 30_000), c.id
 
 
+def test_the_large_box_presets_are_the_authors_but_for_the_box_and_its_walls():
+    small, large = load_config("box_pushing_authors"), load_config("box_pushing_authors_large")
+    assert large.env.box_size == (225.0, 90.0) and large.env.layout == "authors_wide"
+    assert large.env.wall_points == LAYOUTS["authors_wide"]["wall_points"]
+    keys = {"box_size", "layout", "wall_points"}
+    assert dataclasses.replace(large.env, **{k: getattr(small.env, k) for k in keys}) == small.env
+    assert large.train == small.train and large.n_agents == small.n_agents
+    # Its team-size study is the small box's, cell for cell, on the large box.
+    for scale in ("quick", "medium", "paper"):
+        a = plan(load_study("box_pushing_authors_team_sizes"), scale, [])
+        b = plan(load_study("box_pushing_authors_large_team_sizes"), scale, [])
+        assert [c.id for c in a] == [c.id for c in b], scale
+        for x, y in zip(a, b, strict=True):
+            env = dataclasses.replace(x.config.env, **{k: getattr(large.env, k) for k in keys})
+            assert y.config == dataclasses.replace(x.config, env=env), (scale, x.id)
+
+
 def test_the_authors_study_presets_plan():
-    for name in ("box_pushing_authors_team_sizes", "box_pushing_authors_ablation"):
+    names = ("box_pushing_authors_team_sizes", "box_pushing_authors_large_team_sizes")
+    for name in (*names, "box_pushing_authors_ablation"):
         study = load_study(name)
         quick, medium, paper = (plan(study, s, []) for s in ("quick", "medium", "paper"))
         assert 1 <= len(quick) < len(medium) <= len(paper)
@@ -465,7 +484,11 @@ def test_the_authors_study_presets_plan():
             section, field = key.split(".")
             assert getattr(getattr(cfg, section), field) != getattr(getattr(full, section), field)
     medium = {c.id.split(",")[0] for c in plan(ablation, "medium", [])}
-    assert len(medium) == 12 and medium < {f"variant={v}" for v in ablation.variants}
+    assert len(medium) == 15 and medium < {f"variant={v}" for v in ablation.variants}
+    # old_code is box_pushing_authors before the parity with the authors' logs: both values.
+    old = cells["variant=old_code,n_agents=3"]
+    assert (old.env.distance_scale, old.train.init) == (1.0, "tf1")
+    assert dataclasses.replace(old, env=full.env, train=full.train) == full
     # Every difference reverted at once is the paper's text itself (box_pushing), at the budget
     # of the scale, so the ablation's table holds both ends.
     text = load_config("box_pushing", ["n_agents=3", "train.episodes=8000"])

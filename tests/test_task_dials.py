@@ -113,11 +113,14 @@ def test_a_learner_counting_agent_decisions_truncates_and_anneals_in_env_steps()
         assert ended.all() == (step == 10), step  # ceil(50 / 5) = 10 env steps
 
 
+AUTHORS_PRESETS = {"authors": "box_pushing_authors", "authors_wide": "box_pushing_authors_large"}
+
+
 def play_route(layout: str, moves) -> int:
     """The outcome of a team of two playing ``moves`` in ``layout`` (0: still running), with
-    the paper's box — or, for the ``authors`` layout, the authors' whole variant: the paper's
-    larger box cannot turn in their funnel without touching it (see ROUTES)."""
-    preset = "box_pushing_authors" if layout == "authors" else "box_pushing"
+    the paper's box — or, for the authors' layouts, the authors' whole variant of each (their
+    box in their funnel, the paper's box in their wider walls; see ROUTES)."""
+    preset = AUTHORS_PRESETS.get(layout, "box_pushing")
     cfg = load_config(preset, [f"env.layout={layout}", "n_agents=2"])
     env = make_env("box_pushing", 1, 2, cfg.env)
     td = env.reset()

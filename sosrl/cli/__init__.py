@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
-from sosrl.cli import bench, doctor, evaluate, play, render, report, study, train
+from sosrl.cli import bench, compare, doctor, evaluate, play, render, report, study, train
 from sosrl.errors import InputError, WriteError
 
 COMMANDS = {
@@ -16,6 +16,7 @@ COMMANDS = {
     "eval": evaluate,
     "study": study,
     "report": report,
+    "compare": compare,
     "render": render,
     "play": play,
     "bench": bench,

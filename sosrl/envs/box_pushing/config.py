@@ -21,7 +21,9 @@ class BoxPushingConfig:
     Lengths are world pixels, angles degrees (converted to radians inside the env).
     """
 
-    layout: Literal["default", "two_obstacles", "gap", "rotated", "authors"] = "default"
+    layout: Literal["default", "two_obstacles", "gap", "rotated", "authors", "authors_wide"] = (
+        "default"
+    )
     """A named layout (:mod:`sosrl.envs.box_pushing.layouts`): its values fill ``box_start``,
     ``obstacles``, ``goal``, ``goal_line_x``, ``walls`` and ``wall_points`` where the config
     leaves them out. ``authors``: the authors' implementation (SPEC §2, its column)."""

@@ -17,6 +17,10 @@ goal line without contact, which a test plays.
   a disc of radius 15 at (270, 240) on the straight way, the goal point (450, 240) and its line
   15 px beyond, and walls of 160 sampled points (:func:`authors_wall_points`) — a left wall, top
   and bottom walls that converge into a funnel, and a corridor open at its far end.
+- ``authors_wide``: the same, in the authors' older, wider walls (:func:`authors_wide_wall_points`):
+  top and bottom walls at y = 24 and 456 up to x = 300, a funnel sloping to y = 84 and 396 at
+  x = 450, a corridor 312 px wide beyond it and the left wall at x = 20. Their 225 × 90 box fits
+  it upright, where the funnel of ``authors`` (a corridor 240 px wide) leaves it no room to turn.
 """
 
 from __future__ import annotations
@@ -52,6 +56,59 @@ def authors_wall_points() -> tuple[tuple[float, float], ...]:
     """The 160 wall points of the authors' layout: every 10th pixel of :func:`_wall_pixels`,
     counted across the walls' seams, so that each wall's samples start at another offset."""
     return tuple((float(x), float(y)) for x, y in _wall_pixels()[::10])
+
+
+def _wide_wall_columns() -> list[list[tuple[int, int]]]:
+    """The seven walls of the authors' older, wider layout as whole pixels of the 600 × 480
+    frame (x = 0..599, y = 0..479), column by column: entry x lists ``(wall, y)`` of the pixels
+    of column x that lie on a wall, by increasing y, each pixel on the first wall whose line
+    holds it (SPEC §2, authors' column, "wide walls").
+
+    The walls, in the authors' order: top (y = 24, x ≤ 300), upper funnel (y = 0.4x − 96,
+    300 ≤ x < 450), upper corridor (y = 84, x ≥ 450), bottom (y = 456, x ≤ 300), lower funnel
+    (y = −0.4x + 576), lower corridor (y = 396, x ≥ 450) and left (x = 20). A pixel lies on a
+    funnel line when its y equals the line's float value exactly, the slope computed as the
+    authors' floats are (0.5 · 480 / 600): only every 5th column has such a pixel.
+    """
+    slope = 0.5 * 480 / 600
+    columns = []
+    for x in range(600):
+        on: dict[int, int] = {}  # y -> the first wall holding (x, y)
+        for wall, y in enumerate(
+            (
+                24 if x <= 300 else None,
+                slope * x - 96 if 300 <= x < 450 else None,
+                84 if x >= 450 else None,
+                456 if x <= 300 else None,
+                -slope * x + 576 if 300 <= x < 450 else None,
+                396 if x >= 450 else None,
+            )
+        ):
+            if y is not None and float(y).is_integer() and 0 <= y < 480:
+                on.setdefault(int(y), wall)
+        if x == 20:
+            for y in range(480):
+                on.setdefault(y, 6)
+        columns.append([(on[y], y) for y in sorted(on)])
+    return columns
+
+
+def authors_wide_wall_points() -> tuple[tuple[float, float], ...]:
+    """The wall points of the wide layout, as the authors' older background builds them: after
+    each column x of the frame it appends all seven walls' pixels found so far (each wall's in
+    turn, again every column) to one list, and keeps every 10th entry of that list at the end.
+    The list repeats points; the distinct ones, in order of first appearance, are the layout's
+    868 points."""
+    walls: list[list[tuple[int, int]]] = [[] for _ in range(7)]
+    kept: list[tuple[int, int]] = []
+    position = 0  # the length of the authors' list so far
+    for x, column in enumerate(_wide_wall_columns()):
+        for wall, y in column:
+            walls[wall].append((x, y))
+        block = [p for wall in walls for p in wall]
+        kept.extend(block[-position % 10 :: 10])  # its entries at positions ≡ 0 (mod 10)
+        position += len(block)
+    return tuple((float(x), float(y)) for x, y in dict.fromkeys(kept))
 
 
 LAYOUTS: dict[str, dict[str, Any]] = {
@@ -91,6 +148,14 @@ LAYOUTS: dict[str, dict[str, Any]] = {
         "walls": "points",
         "wall_points": authors_wall_points(),
     },
+    "authors_wide": {
+        "box_start": (120.0, 240.0, 90.0),
+        "obstacles": ((270.0, 240.0, 15.0),),
+        "goal": (450.0, 240.0),
+        "goal_line_x": 465.0,
+        "walls": "points",
+        "wall_points": authors_wide_wall_points(),
+    },
 }
 """Each layout's values of the layout keys."""
 
@@ -107,6 +172,10 @@ ROUTES: dict[str, list[tuple[int, int]]] = {
     # steps to put its front past 465. (The paper's 225 x 90 box, turning, sweeps a disc of
     # radius 121 px, which the funnel leaves no room for without touching a wall.)
     "authors": [TURN] * 9 + [SIDE_PLUS] * 6 + [AHEAD] * 28,
+    # Their 225 x 90 box in the wide walls: upright 70 px along its length, 30 px ahead, where
+    # the 121 px its corners sweep clears the left wall, the top wall and the disc; flat, then
+    # 21 steps past the disc (its lower side 10 px above it) to put its front past 465.
+    "authors_wide": [AHEAD] * 7 + [SIDE_MINUS] * 3 + [TURN] * 9 + [AHEAD] * 21,
 }
 """Per layout, the moves of a team of two that solve it (played by a test)."""
 
