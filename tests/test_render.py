@@ -1,11 +1,16 @@
+import math
+
 import numpy as np
 import pytest
 import torch
 
 from sosrl.envs import BoxPushingConfig, BoxPushingEnv
+from sosrl.envs.box_pushing.dynamics import BoxPushingParams
 from sosrl.envs.box_pushing.heuristic import HeuristicPolicy
+from sosrl.envs.box_pushing.observation import observe
 from sosrl.envs.box_pushing.render import render_frame, render_trace
 from sosrl.envs.drawing import pygame_module, save_png
+from sosrl.experiment import load_config
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -74,3 +79,24 @@ def test_drawing_and_then_writing_a_tensorboard_video_brings_up_no_sound_device(
     assert done.returncode == 0, done.stderr
     assert "ALSA" not in done.stderr and "audio" not in done.stderr.lower(), done.stderr
     assert done.stdout.strip() == "True"  # pygame's mixer came up, on the silent driver
+
+
+@pytest.mark.parametrize("heading", [-90.0, 0.0])
+def test_the_lit_sectors_drawn_are_those_observe_sees_from_the_sensor_axis(heading):
+    # The authors' box upright at the start, turned 20° so that no sector boundary lies on an
+    # axis: the sectors measure from the box's x-axis turned by sensor_heading (SPEC §2).
+    cfg = load_config("box_pushing_authors", [f"env.sensor_heading={heading}"]).env
+    pose = (150.0, 240.0, math.radians(110.0))
+    params = BoxPushingParams.from_config(cfg, "cpu", torch.float64)
+    bits = observe(params, torch.tensor([pose], dtype=torch.float64), cfg.sensor_range, False)
+    bits = bits[0, :8].tolist()
+    assert 0 < sum(bits) < 8  # some sectors see a wall or the disc, some do not
+    frame = render_frame(cfg, pose, sensor_bits=bits).astype(int)
+    axis = pose[2] + math.radians(heading)
+    for k, on in enumerate(bits):
+        # A pixel deep inside sector k, past the box's corners (80 px) and the agents.
+        phi = axis + (k + 0.5) * math.pi / 4
+        px = round(pose[0] + 130 * math.cos(phi))
+        py = round(cfg.world_size[1] - (pose[1] + 130 * math.sin(phi)))
+        r, g, b = frame[py, px]
+        assert (r - b > 60) == bool(on), (k, on, (r, g, b))  # lit sectors are drawn amber

@@ -24,13 +24,20 @@ N_SECTORS = 8
 """Eight 45° sectors counter-clockwise from the box x-axis (SPEC §2)."""
 
 
+def sensor_axis(theta, heading: float):
+    """The sensor's axis, radians: the box x-axis ``theta`` (``[E]``, or one angle) turned by
+    ``heading`` (``sensor_heading`` in radians; the authors' −90°, their box's width axis,
+    SPEC §2). The sectors, the goal angle and the drawn sectors all measure from it."""
+    return theta + heading
+
+
 def goal_angle(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
     """θ_g ``[E]`` in radians, ``[0, 2π)`` (SPEC §2): the sensor's axis (the box x-axis turned
     by ``sensor_heading``) relative to the centre→goal direction; with ``goal_bearing:
     goal_in_box`` the goal's direction relative to that axis, the same angle of opposite sign
     (the authors')."""
     to_goal = atan2(params.goal[1] - pose[..., 1], params.goal[0] - pose[..., 0])
-    axis = pose[..., 2] + params.sensor_heading
+    axis = sensor_axis(pose[..., 2], params.sensor_heading)
     turn = axis - to_goal if params.goal_bearing == "box_to_goal" else to_goal - axis
     angle = torch.remainder(turn, TWO_PI)
     return torch.where(angle >= TWO_PI, angle - TWO_PI, angle)  # remainder can round up to 2π
@@ -57,7 +64,7 @@ def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch
     implementation can honour the half-open rule reliably.
     """
     x, y = pose[:, 0], pose[:, 1]
-    theta = pose[:, 2] + params.sensor_heading
+    theta = sensor_axis(pose[:, 2], params.sensor_heading)
     cos, sin = torch.cos(theta), torch.sin(theta)
     exact, points = [], []
     if params.wall_points is None:

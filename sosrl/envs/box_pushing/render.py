@@ -9,6 +9,7 @@ paper's trajectory figure. Both return ``uint8`` arrays ``[H, W, 3]``; see
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -16,6 +17,7 @@ import torch
 
 from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import PUSH_DIRECTIONS, region_points
+from sosrl.envs.box_pushing.observation import sensor_axis
 from sosrl.envs.drawing import (
     AGENT,
     BOX_EDGE,
@@ -92,7 +94,8 @@ def render_frame(
     p = _pose_tensor(pose)[0]
     if sensor_bits is not None:
         bits = [float(b) for b in sensor_bits][:8]
-        canvas.sectors(float(p[0]), float(p[1]), float(p[2]), cfg.sensor_range, bits)
+        axis = sensor_axis(float(p[2]), math.radians(cfg.sensor_heading))  # as observe() bins
+        canvas.sectors(float(p[0]), float(p[1]), axis, cfg.sensor_range, bits)
     draw_box(canvas, cfg, p)
     draw_agents(canvas, cfg, p, regions)
     if caption:
