@@ -263,7 +263,7 @@ def test_the_transfer_hook_reports_no_score_while_no_run_qualifies():
 
 @pytest.mark.slow
 def test_evaluation_hooks_watch_training_without_changing_it():
-    from sosrl.trainers.iql import train
+    from sosrl.trainers.loop import train
 
     base = [*EASY_LAYOUT, "train.runs=3", "train.episodes=45"]
     plain = train(load_config("box_pushing", base))

@@ -10,22 +10,26 @@ from helpers import EASY_LAYOUT, assert_packed_as_alone, needs_compiler
 from tensordict.nn import TensorDictModule
 from torchrl.modules.models.multiagent import Mixer, VDNMixer
 
+from sosrl.config import ConfigError
 from sosrl.envs import BoxPushingEnv
 from sosrl.experiment import TrainConfig, load_config
+from sosrl.experiment.learners import LEARNERS as REGISTRY
+from sosrl.experiment.learners import offering
 from sosrl.modules import q_actor
 from sosrl.modules.dueling import BatchedDuelingQNet, with_agent_ids
 from sosrl.modules.mixers import PerRunQMixer
 from sosrl.modules.shared import SharedDuelingQNet
 from sosrl.streams import run_seeds
 from sosrl.trainers.components import loss_value_network, make_optimizer, make_update
-from sosrl.trainers.iql import train
-from sosrl.trainers.kinds import (
+from sosrl.trainers.learners import (
+    SPECS,
     make_learner_loss,
     make_networks,
     per_network_losses,
     trained_parameters,
     unpacker,
 )
+from sosrl.trainers.loop import train
 from sosrl.trainers.replay import transition_width
 from sosrl.trainers.team_loss import TeamQLoss, unpack_team
 
@@ -54,6 +58,31 @@ def _same_training(a, b) -> bool:
         and all(torch.equal(getattr(a.episodes, k), getattr(b.episodes, k)) for k in episodes)
         and torch.equal(a.greedy.outcome, b.greedy.outcome)
     )
+
+
+def test_every_learner_is_one_registry_entry_with_one_spec():
+    assert tuple(REGISTRY) == LEARNERS and SPECS.keys() == REGISTRY.keys()
+    assert all(SPECS[n].traits is REGISTRY[n] for n in LEARNERS)
+    # What the config allows, read off the entries (SPEC §1 "Learners").
+    assert offering("double_dqn") == ("iql", "shared") and offering("agent_ids") == ("shared",)
+    assert offering("needs_state") == ("qmix",) and offering("same_rows") == ("vdn", "qmix")
+
+
+@pytest.mark.parametrize(
+    "overrides, field, problem",
+    [
+        (
+            ["train.learner=dqn"],
+            "train.learner",
+            "must be one of \\('iql', 'vdn', 'qmix', 'shared'\\)",
+        ),
+        (["train.agent_ids=3"], "train.agent_ids", "needs train.learner: shared \\(not iql\\)"),
+        (["train.learner=vdn", "train.double_dqn=true"], "train.double_dqn", "not offered"),
+    ],
+)
+def test_a_learners_constraints_come_from_its_entry(overrides, field, problem):
+    with pytest.raises(ConfigError, match=f"^{field}: .*{problem}"):
+        load_config("box_pushing", overrides)
 
 
 @pytest.mark.parametrize(
@@ -302,7 +331,7 @@ def test_a_training_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_resu
     learner, tmp_path, monkeypatch
 ):
     """The checkpoint holds what the learner trains: its mixer and target mixer too."""
-    import sosrl.trainers.iql as trainer
+    import sosrl.trainers.loop as trainer
 
     extra = ["train.agent_ids=4"] if learner == "shared" else []
     cfg = load_config(
@@ -375,8 +404,8 @@ def test_a_shared_run_with_agent_indices_trains_tests_and_plays_from_the_cli(tmp
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("learner", ["vdn", "qmix", "shared"])
 def test_every_learner_trains_on_cuda(learner):
-    from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
+    from sosrl.trainers.loop import iteration
 
     cfg = load_config(
         "box_pushing",

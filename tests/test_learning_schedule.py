@@ -2,7 +2,7 @@
 k-th env step, target copies counted in updates, TF1's initialisation and a shorter greedy test.
 
 Known answers on small trainings (R = 2, N = 2, a few dozen env steps), driven one
-:func:`~sosrl.trainers.iql.iteration` at a time as the trainer drives them.
+:func:`~sosrl.trainers.loop.iteration` at a time as the trainer drives them.
 """
 
 import dataclasses
@@ -20,8 +20,8 @@ from sosrl.modules.dueling import TF1_BIAS, TF1_WEIGHT_STD
 from sosrl.rollouts.protocol import greedy_test_of
 from sosrl.streams import run_seeds
 from sosrl.trainers.checkpoint import check_belongs, save_checkpoint
-from sosrl.trainers.iql import iteration, train, train_pack
 from sosrl.trainers.learner import Learner, build_learner, snapshot
+from sosrl.trainers.loop import iteration, train, train_pack
 from sosrl.trainers.pack import Pack, difference
 
 SMALL = [*EASY_LAYOUT, "train.runs=2", "train.batch_size=8"]

@@ -220,8 +220,8 @@ def test_a_training_larger_than_the_memory_is_refused_naming_the_largest_part(mo
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_a_pack_trains_on_cuda():
-    from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
+    from sosrl.trainers.loop import iteration
 
     cells = [
         cfg

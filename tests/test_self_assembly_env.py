@@ -188,7 +188,7 @@ def test_pymunk_needs_the_cpu_and_backends_are_named():
 
 def test_trains_on_either_backend(tmp_path):
     from sosrl.experiment import load_config
-    from sosrl.trainers.iql import train
+    from sosrl.trainers.loop import train
 
     for backend in ("torch", "pymunk"):
         cfg = load_config(

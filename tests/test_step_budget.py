@@ -16,7 +16,7 @@ from sosrl.experiment import load_config
 from sosrl.statistics import curve_over_steps, curve_with_sem, final_mean
 from sosrl.studies.status import done_share, format_status
 from sosrl.trainers.episodes import EpisodeLog
-from sosrl.trainers.iql import train
+from sosrl.trainers.loop import train
 
 SMALL = [*EASY_LAYOUT, "train.runs=3", "train.batch_size=8", "train.checkpoint_every=0"]
 

@@ -31,8 +31,8 @@ from sosrl.studies.estimate import (
 )
 from sosrl.studies.runner import planned
 from sosrl.studies.units import plan_trainings
-from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
+from sosrl.trainers.loop import iteration
 
 BUDGET = 400
 STUDY = {

@@ -19,7 +19,7 @@ from sosrl.trainers.components import (
     make_target_updater,
     make_update,
 )
-from sosrl.trainers.iql import train
+from sosrl.trainers.loop import train
 from sosrl.trainers.replay import transition_width
 
 EASY = EASY_LAYOUT
@@ -356,8 +356,8 @@ def test_episode_log_records_budgeted_episodes_and_windows():
 def test_compiled_update_follows_the_eager_one():
     from torch._dynamo.utils import counters
 
-    from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
+    from sosrl.trainers.loop import iteration
 
     counters.clear()
     nets = []
@@ -382,8 +382,8 @@ def test_compiled_update_follows_the_eager_one():
 
 
 def test_an_iterations_clock_sees_its_phases_in_order_and_changes_nothing():
-    from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
+    from sosrl.trainers.loop import iteration
 
     cfg = load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=2", "train.batch_size=8"])
     nets, marks = [], []
@@ -405,8 +405,8 @@ def test_an_iterations_clock_sees_its_phases_in_order_and_changes_nothing():
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 @pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
 def test_the_trainer_trains_on_cuda(compiled):
-    from sosrl.trainers.iql import iteration
     from sosrl.trainers.learner import build_learner
+    from sosrl.trainers.loop import iteration
 
     overrides = ["train.runs=3", "n_agents=2", "train.device=cuda", f"train.compile={compiled}"]
     cfg = load_config("box_pushing", [*EASY, *overrides])
@@ -461,7 +461,7 @@ def test_a_compiled_training_starts_from_fresh_compiler_caches(monkeypatch):
     """A process that trains many cells (a study's worker) must not carry dynamo's caches
     from one training into the next: past its recompile limit the later cells would train
     eagerly, and a cell's numbers would depend on the cells before it."""
-    import sosrl.trainers.iql as iql
+    import sosrl.trainers.loop as loop
 
     calls = []
     monkeypatch.setattr(torch.compiler, "reset", lambda: calls.append("reset"))
@@ -470,9 +470,9 @@ def test_a_compiled_training_starts_from_fresh_compiler_caches(monkeypatch):
         calls.append("build")
         raise RuntimeError("stop before training")
 
-    monkeypatch.setattr(iql, "build_learner", stop)
+    monkeypatch.setattr(loop, "build_learner", stop)
     for compiled in (False, True):
         cfg = load_config("box_pushing", [*EASY, f"train.compile={compiled}"])
         with pytest.raises(RuntimeError, match="stop before training"):
-            iql.train(cfg)
+            loop.train(cfg)
     assert calls == ["build", "reset", "build"]  # eager: nothing reset; compiled: reset first

@@ -5,7 +5,7 @@ does, warms it up, and then times every phase of each step (:data:`PHASES`): ins
 ``Collector``, the policy's call, the env's step and its partial resets are timed by wrapping
 those methods of this learner's own policy and env; the rest of the collector's work is what
 remains of its batch; the phases after collection are marked by
-:func:`~sosrl.trainers.iql.iteration`'s ``clock``. The floor (the bare update arithmetic for
+:func:`~sosrl.trainers.loop.iteration`'s ``clock``. The floor (the bare update arithmetic for
 the same networks, :func:`~sosrl.bench.training.floor_loop`) is timed in turns with it, so that
 the step and the floor are compared at one machine speed.
 
@@ -24,8 +24,8 @@ import torch._dynamo
 
 from sosrl.bench.training import Loop, floor_loop, sync, time_side_by_side
 from sosrl.experiment import load_config
-from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
+from sosrl.trainers.loop import iteration
 
 PHASES: dict[str, str] = {
     "policy": "the policy's call (QValueActor, PerRunEGreedyModule)",

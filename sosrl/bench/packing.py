@@ -12,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from sosrl.bench.training import Loop, TrainBenchResult, bench_config, row, time_side_by_side
-from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
+from sosrl.trainers.loop import iteration
 from sosrl.trainers.pack import Pack
 
 W_F = (0.0, 0.1, 1.0, 10.0, 100.0)

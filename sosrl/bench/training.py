@@ -7,7 +7,7 @@ step of each of the run's N agents.
 * ``stock``: how a TorchRL user would write IQL for one run today — ``MultiAgentMLP`` without
   parameter sharing in a ``QValueActor``, ``EGreedyModule``, ``DQNLoss``, a ``Collector`` with one
   frame per batch, a ``TensorDictReplayBuffer``, one update per env step.
-* ``sosrl``: :func:`sosrl.trainers.iql.iteration` over the trainer's own collector, R runs.
+* ``sosrl``: :func:`sosrl.trainers.loop.iteration` over the trainer's own collector, R runs.
 * ``sosrl_compiled``: the same with ``train.compile`` (``torch.compile`` of the update).
 * ``sosrl_<learner>`` (and ``sosrl_<learner>_compiled``): the same trainer with
   ``train.learner`` set (:data:`LEARNERS`: ``iql``, ``vdn``, ``qmix``, ``shared``), each timed in
@@ -29,7 +29,6 @@ import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import get_args, get_type_hints
 
 import torch
 import torch._dynamo
@@ -43,11 +42,12 @@ from sosrl.bench.envs import sync
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import N_ACTIONS
-from sosrl.experiment import TrainConfig, load_config
+from sosrl.experiment import load_config
+from sosrl.experiment.learners import LEARNERS as REGISTRY
 from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.trainers.components import MULTI_AGENT_KEYS, compile_with_backward, make_optimizer
-from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
+from sosrl.trainers.loop import iteration
 
 
 @dataclass
@@ -126,8 +126,8 @@ def row(
 PAPER_AGENTS = {"box_pushing": 5, "self_assembly": 12}
 """The team sizes the training rows are timed at by default (SPEC §1's networks for each)."""
 
-LEARNERS: tuple[str, ...] = get_args(get_type_hints(TrainConfig)["learner"])
-"""The values of ``train.learner`` (SPEC §1 "Learners"), read off the config's schema."""
+LEARNERS: tuple[str, ...] = tuple(REGISTRY)
+"""The values of ``train.learner`` (SPEC §1 "Learners"), read off the learner registry."""
 
 
 def row_name(base: str, learner: str | None = None, compile: bool = False) -> str:
@@ -215,7 +215,7 @@ def sosrl_loop(
     task: str = "box_pushing",
     learner: str | None = None,
 ) -> Loop:
-    """sosrl's trainer: one :func:`~sosrl.trainers.iql.iteration` per env step of R runs
+    """sosrl's trainer: one :func:`~sosrl.trainers.loop.iteration` per env step of R runs
     (with ``compile``, ``train.compile=true``; compilation happens in the warm-up). With
     ``learner``, the trainer of ``train.learner=<learner>``, named ``sosrl_<learner>``; without,
     the config's own learner (IQL), named ``sosrl``."""

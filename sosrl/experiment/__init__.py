@@ -1,7 +1,8 @@
 """The config of a sosrl job: its typed schema and how presets, YAML files and overrides make it.
 
 :class:`ExperimentConfig` (task, team size, seed, the task's env config) holds
-:class:`TrainConfig`, the hyper-parameters of independent deep Q-learning (SPEC §1); both are
+:class:`TrainConfig`, the hyper-parameters of the learners (SPEC §1: IQL, VDN, QMIX, shared
+networks); both are
 in :mod:`sosrl.experiment.schema`, with the env configs a training derives from them (an
 episode's, the greedy test's). :func:`load_config` (:mod:`sosrl.experiment.loading`) reads a
 preset name or a YAML file and applies dotted overrides.

@@ -1,5 +1,6 @@
 """The config of a training: :class:`ExperimentConfig` (task, team, seed, env) around
-:class:`TrainConfig`, the hyper-parameters of independent deep Q-learning (SPEC §1).
+:class:`TrainConfig`, the hyper-parameters of the learners (SPEC §1: independent deep
+Q-learning, and VDN, QMIX and shared networks beside it).
 
 ``TrainConfig``'s defaults are box-pushing's; a config of another task takes that task's paper
 values where they differ (``Task.train_defaults`` in :mod:`sosrl.envs.registry`, applied by
@@ -14,6 +15,7 @@ from typing import Any, Literal
 
 from sosrl.config import check, check_device
 from sosrl.envs.registry import TASKS
+from sosrl.experiment.learners import learner_traits, offering
 
 
 @dataclass(frozen=True)
@@ -26,13 +28,14 @@ class TrainConfig:
 
     runs: int = 100
     """R, independent runs (seeds) trained together, one world each."""
-    learner: Literal["iql", "vdn", "qmix", "shared"] = "iql"
-    """How a run's agents learn (SPEC §1 "Learners"): ``iql``, a network, target and memory of
-    its own per agent, each trained on its own TD error (the paper's); ``vdn``, the same
-    networks trained on one TD error of the team value Σ_i Q_i; ``qmix``, the team value mixed
-    by a monotonic network of the state (``mixing_embed``); ``shared``, one network per run
-    used by all its agents and trained on all their transitions (``agent_ids``). Every run
-    keeps its own networks and mixer; trained agents act on their own networks alone."""
+    learner: str = "iql"
+    """How a run's agents learn (SPEC §1 "Learners"), one of
+    :data:`~sosrl.experiment.learners.LEARNERS`: ``iql``, a network, target and memory of its
+    own per agent, each trained on its own TD error (the paper's); ``vdn``, the same networks
+    trained on one TD error of the team value Σ_i Q_i; ``qmix``, the team value mixed by a
+    monotonic network of the state (``mixing_embed``); ``shared``, one network per run used by
+    all its agents and trained on all their transitions (``agent_ids``). Every run keeps its
+    own networks and mixer; trained agents act on their own networks alone."""
     mixing_embed: int = 32
     """``qmix``: the width of the mixing network and of its hyper-networks (SPEC §1)."""
     agent_ids: int = 0
@@ -156,19 +159,18 @@ class TrainConfig:
             self.batch_size,
             f"must not exceed buffer_size ({self.buffer_size})",
         )
-        learners = ("iql", "vdn", "qmix", "shared")
-        check(self.learner in learners, f"{p}learner", self.learner, f"must be one of {learners}")
+        learner = learner_traits(self.learner, f"{p}learner")
         self._at_least(1, ("mixing_embed",), p)
         self._at_least(0, ("agent_ids",), p)
         check(
-            self.agent_ids == 0 or self.learner == "shared",
+            self.agent_ids == 0 or learner.agent_ids,
             f"{p}agent_ids",
             self.agent_ids,
-            f"tells the agents of one shared network apart: needs train.learner: shared "
-            f"(not {self.learner})",
+            "tells the agents of one shared network apart: needs train.learner: "
+            f"{' or '.join(offering('agent_ids'))} (not {self.learner})",
         )
         check(
-            not self.double_dqn or self.learner in ("iql", "shared"),
+            not self.double_dqn or learner.double_dqn,
             f"{p}double_dqn",
             self.double_dqn,
             f"is not offered with train.learner: {self.learner} (its team target takes each "
@@ -232,9 +234,10 @@ class ExperimentConfig:
     env: Any = None
 
     def validate(self, prefix: str = "") -> None:
-        check(self.task in TASKS, "task", self.task, f"must be one of {sorted(TASKS)}")
-        check(self.n_agents >= 1, "n_agents", self.n_agents, "must be an integer >= 1")
-        check(self.seed >= 0, "seed", self.seed, "must be an integer >= 0")
+        p = f"{prefix}." if prefix else ""
+        check(self.task in TASKS, f"{p}task", self.task, f"must be one of {sorted(TASKS)}")
+        check(self.n_agents >= 1, f"{p}n_agents", self.n_agents, "must be an integer >= 1")
+        check(self.seed >= 0, f"{p}seed", self.seed, "must be an integer >= 0")
 
 
 def check_learner(cfg: ExperimentConfig, has_state: bool) -> None:
@@ -243,7 +246,7 @@ def check_learner(cfg: ExperimentConfig, has_state: bool) -> None:
     agent-index inputs a team no larger than ``train.agent_ids``."""
     tc = cfg.train
     check(
-        tc.learner != "qmix" or has_state,
+        not learner_traits(tc.learner).needs_state or has_state,
         "train.learner",
         tc.learner,
         f"mixes the agents' values by a state, and the task {cfg.task!r} offers none",

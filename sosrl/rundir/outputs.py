@@ -12,7 +12,7 @@ from sosrl.experiment import ExperimentConfig, resolved
 from sosrl.files import write_json
 from sosrl.modules.saving import save_networks
 from sosrl.rundir.layout import EPISODES, NETWORKS, SUMMARY, TRAJECTORY
-from sosrl.trainers.iql import TrainResult
+from sosrl.trainers.loop import TrainResult
 from sosrl.viewing import video
 
 

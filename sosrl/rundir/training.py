@@ -24,8 +24,8 @@ from sosrl.rundir.layout import CHECKPOINT, TENSORBOARD, remove_leftovers, train
 from sosrl.rundir.outputs import write_outputs
 from sosrl.trainers.checkpoint import check_belongs, checkpoint_step
 from sosrl.trainers.hooks import EvalHook
-from sosrl.trainers.iql import TrainResult
-from sosrl.trainers.iql import train_pack as train_pack_of
+from sosrl.trainers.loop import TrainResult
+from sosrl.trainers.loop import train_pack as train_pack_of
 from sosrl.trainers.pack import Pack
 from sosrl.viewing.video import VideoHook, require_video_writer
 

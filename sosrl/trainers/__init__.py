@@ -1,6 +1,6 @@
 """Deep Q-learning of many runs in one process (SPEC §1): independent learners, VDN, QMIX and
 shared networks (`train.learner`)."""
 
-from sosrl.trainers.iql import TrainResult, train
+from sosrl.trainers.loop import TrainResult, train
 
 __all__ = ["TrainResult", "train"]

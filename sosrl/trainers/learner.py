@@ -2,9 +2,9 @@
 
 :func:`build_learner` wires the env (one world per run), the Q-module (one network per (run,
 agent), or per run for ``train.learner: shared``), the greedy actor and its ε-greedy
-exploration, the learner's loss (:mod:`~sosrl.trainers.kinds`), target updater, optimizer,
+exploration, the learner's loss (:mod:`~sosrl.trainers.learners`), target updater, optimizer,
 per-network replay buffer, the ``Collector`` and the episode log. :class:`Learner` is plain
-data; the loop that drives it is :func:`sosrl.trainers.iql.train`.
+data; the loop that drives it is :func:`sosrl.trainers.loop.train`.
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.modules.policy import exploration, exploring_policy, q_actor
 from sosrl.trainers.components import make_optimizer, make_target_updater, make_update
 from sosrl.trainers.episodes import EpisodeLog
-from sosrl.trainers.kinds import (
-    TEAM_LEARNERS,
+from sosrl.trainers.learners import (
     deployed,
     make_learner_loss,
     make_networks,
     per_network_losses,
+    spec_of,
     trained_parameters,
     unpacker,
 )
@@ -56,7 +56,7 @@ class Learner:
     explore: PerRunEGreedyModule
     policy: TensorDictSequential
     loss: LossModule
-    """``DQNLoss`` per agent, or the team's loss (:mod:`~sosrl.trainers.kinds`)."""
+    """``DQNLoss`` per agent, or the team's loss (:mod:`~sosrl.trainers.learners`)."""
     target: HardUpdate
     """Copies the networks into their targets on every ``train.target_update``-th call of
     ``step()``: called once per env step, or once per update (``train.target_update_unit``)."""
@@ -127,7 +127,7 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         transition_width(obs_spec.shape[-1]),
         device=env.device,
         dtype=obs_spec.dtype,
-        same_rows=tc.learner in TEAM_LEARNERS,  # SPEC §1: a team's joint transitions
+        same_rows=spec_of(tc.learner).traits.same_rows,  # SPEC §1: a team's joint transitions
     )
     collector = Collector(
         env,

@@ -1,4 +1,5 @@
-"""Box-pushing kinematics and contact along a step (SPEC §2), as pure batched functions.
+"""Box-pushing kinematics (SPEC §2): the constants as tensors, and a step's motion as pure
+batched functions (contact along that motion is :mod:`sosrl.envs.box_pushing.contact`'s).
 
 :class:`BoxPushingParams` holds the config as tensors on the env's device; the functions take it
 and state tensors and return new tensors, touching nothing else. Shapes: ``E`` worlds, ``N``

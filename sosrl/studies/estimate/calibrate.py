@@ -1,7 +1,7 @@
 """The calibrations that an estimate's figures rest on, each made once on this machine.
 
 * **A training**: the pack's learner built (:func:`~sosrl.trainers.learner.build_learner`,
-  eager, with :func:`calibration_config`) and stepped with :func:`~sosrl.trainers.iql.iteration`
+  eager, with :func:`calibration_config`) and stepped with :func:`~sosrl.trainers.loop.iteration`
   until its memories hold a mini-batch and a few updates of warm-up, then timed for
   :data:`CALIBRATION_STEPS` env steps (at most :data:`CALIBRATION_SECONDS`), every one with an
   update, each phase timed by :class:`~sosrl.bench.breakdown.PhaseClock`: the acting part and
@@ -35,8 +35,8 @@ from sosrl.envs.step import Outcome
 from sosrl.experiment import ExperimentConfig
 from sosrl.modules.policy import q_net_for_env
 from sosrl.rollouts.episode import play
-from sosrl.trainers.iql import iteration
 from sosrl.trainers.learner import build_learner
+from sosrl.trainers.loop import iteration
 from sosrl.trainers.memory import REPLAY_COPIES, memory_parts
 from sosrl.trainers.pack import Pack
 

@@ -328,7 +328,7 @@ def _cell_estimate(
 
 def updates_in(first: int, last: int, cfg: ExperimentConfig) -> int:
     """Updates after the env steps ``first + 1 … last`` of a training of ``cfg`` (the schedule
-    of :func:`~sosrl.trainers.iql.iteration`: step ``t`` updates iff ``t >
+    of :func:`~sosrl.trainers.loop.iteration`: step ``t`` updates iff ``t >
     train.learning_starts``, ``t % train.learn_every == 0`` and the memories hold a
     mini-batch, one transition per env step)."""
     tc = cfg.train

@@ -9,7 +9,7 @@ target, reduced per network so that no run rescales another's gradient), Adam up
 weights elementwise, and ``HardUpdate`` copies every network into its target every
 ``target_update`` env steps (or updates). Runs share no data: see the tests for the proof.
 The other learners of SPEC §1 (``train.learner``: VDN, QMIX, one network shared by a run's
-agents) run through the same loop; :mod:`~sosrl.trainers.kinds` says what each trains.
+agents) run through the same loop; :mod:`~sosrl.trainers.learners` says what each trains.
 
 :func:`train` reads top to bottom and returns its result; it writes nothing but the checkpoint
 it is given. :func:`train_pack` trains several cells as one (:mod:`~sosrl.trainers.pack`), each
