@@ -42,8 +42,6 @@ SMALL = [
     "train.env_steps=150",
     "train.batch_size=8",
 ]
-SLOW_IN_DEFAULT = pytest.mark.slow
-"""The same check as the default suite's for another learner: trainings of some seconds."""
 
 
 def _trained(learner: str, *overrides: str):
@@ -88,7 +86,7 @@ def test_a_learners_constraints_come_from_its_entry(overrides, field, problem):
 @pytest.mark.parametrize(
     "compiled", [False, pytest.param(True, marks=[pytest.mark.slow, needs_compiler])]
 )
-@pytest.mark.parametrize("learner", ["vdn", pytest.param("shared", marks=SLOW_IN_DEFAULT)])
+@pytest.mark.parametrize("learner", ["vdn", pytest.param("shared", marks=pytest.mark.slow)])
 def test_with_one_agent_vdn_and_shared_train_exactly_as_iql(learner, compiled):
     """One agent: the team value is its value, the shared network its own network."""
     one = ["n_agents=1", f"train.compile={str(compiled).lower()}"]
@@ -233,8 +231,8 @@ def test_one_runs_data_never_moves_another_runs_parameters(learner, compiled):
     "learner",
     [
         "qmix",
-        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
-        pytest.param("shared", marks=SLOW_IN_DEFAULT),
+        pytest.param("vdn", marks=pytest.mark.slow),
+        pytest.param("shared", marks=pytest.mark.slow),
     ],
 )
 def test_runs_train_alike_however_many_runs_train_beside_them(learner):
@@ -251,9 +249,9 @@ def test_runs_train_alike_however_many_runs_train_beside_them(learner):
 @pytest.mark.parametrize(
     "learner",
     [
-        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
+        pytest.param("vdn", marks=pytest.mark.slow),
         "qmix",
-        pytest.param("shared", marks=SLOW_IN_DEFAULT),
+        pytest.param("shared", marks=pytest.mark.slow),
     ],
 )
 def test_packed_cells_train_as_if_alone(learner, tmp_path):
@@ -323,8 +321,8 @@ class _Stop(Exception):
     "learner",
     [
         "qmix",
-        pytest.param("shared", marks=SLOW_IN_DEFAULT),
-        pytest.param("vdn", marks=SLOW_IN_DEFAULT),
+        pytest.param("shared", marks=pytest.mark.slow),
+        pytest.param("vdn", marks=pytest.mark.slow),
     ],
 )
 def test_a_training_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_result(

@@ -231,6 +231,7 @@ def test_estimate_and_status_together_are_refused(estimated, capsys):
     assert not (root / "out").exists()
 
 
+@pytest.mark.slow  # a wall-clock comparison: it trains the study for real
 def test_the_prediction_is_of_the_size_of_the_real_study(estimated, tmp_path):
     """Train the study for real and compare its wall time with the prediction: a sanity
     bound (a factor of 3 either way), not a speed assertion — the machine's speed drifts by

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Literal, get_args
 
 import torch
@@ -79,7 +79,27 @@ class StackedAffine(torch.autograd.Function):
         return grad_bias, grad_x, grad_weight
 
 
-def _affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+def init_layers_(
+    layers: Iterable[tuple[torch.Tensor, torch.Tensor]],
+    rows: int | slice,
+    generator: torch.Generator,
+    init: str = "torch",
+) -> None:
+    """Draw the ``rows`` of stacked layers' weights ``[K, in, out]`` and biases ``[K, 1, out]``
+    in place, from ``generator``, each layer's weight and then its bias in turn: ``torch``,
+    uniform in ``±1/sqrt(in)`` like ``torch.nn.Linear``; ``tf1``, weights from Normal(0,
+    :data:`TF1_WEIGHT_STD`) and biases :data:`TF1_BIAS` (SPEC §1, the authors' older code)."""
+    for w, b in layers:
+        if init == "tf1":
+            w[rows].normal_(0.0, TF1_WEIGHT_STD, generator=generator)
+            b[rows].fill_(TF1_BIAS)
+        else:
+            bound = 1.0 / math.sqrt(w.shape[1])
+            w[rows].uniform_(-bound, bound, generator=generator)
+            b[rows].uniform_(-bound, bound, generator=generator)
+
+
+def stacked_affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """``bias + x @ weight`` for stacked networks. Eager, one ``baddbmm``
     (:class:`StackedAffine` where a graph is built). Under ``torch.compile`` a plain product and
     an addition, which the compiler fuses with the ReLU that follows: ``baddbmm`` would first
@@ -106,7 +126,7 @@ def _hidden_layers(x: torch.Tensor, weights, biases) -> torch.Tensor:
     Parameters that require grad, so the target network would be differentiated too.
     """
     for i in range(len(weights) - 1):
-        x = _relu(_affine(biases[i], x, weights[i]))
+        x = _relu(stacked_affine(biases[i], x, weights[i]))
     return x
 
 
@@ -217,14 +237,7 @@ class BatchedDuelingQNet(nn.Module):
             for r, seed in enumerate(seeds):
                 gen = torch.Generator().manual_seed(seed)
                 rows = slice(r * n_agents, (r + 1) * n_agents)
-                for w, b in zip(weights, biases, strict=True):
-                    if init == "tf1":  # SPEC §1: the authors' implementation
-                        w[rows].normal_(0.0, TF1_WEIGHT_STD, generator=gen)
-                        b[rows].fill_(TF1_BIAS)
-                    else:
-                        bound = 1.0 / math.sqrt(w.shape[1])
-                        w[rows].uniform_(-bound, bound, generator=gen)
-                        b[rows].uniform_(-bound, bound, generator=gen)
+                init_layers_(zip(weights, biases, strict=True), rows, gen, init)
         self.weights = nn.ParameterList(nn.Parameter(w.to(device)) for w in weights)
         self.biases = nn.ParameterList(nn.Parameter(b.to(device)) for b in biases)
 
@@ -270,7 +283,7 @@ class BatchedDuelingQNet(nn.Module):
         """``[R·N, B, F]`` → ``[R·N, B, A]``: activations with one row per sample."""
         x = _hidden_layers(x, self.weights, self.biases)
         bias, weight = self._dueling_head()
-        return _affine(bias, x, weight)
+        return stacked_affine(bias, x, weight)
 
     def _features_major(self, x: torch.Tensor) -> torch.Tensor:
         """``[R·N, F, B]`` → ``[R·N, A, B]``: the same products, transposed (``Wᵀ x``).
@@ -283,9 +296,9 @@ class BatchedDuelingQNet(nn.Module):
         """
         for i in range(len(self.weights) - 1):
             w, b = self.weights[i], self.biases[i]
-            x = _relu(_affine(b.transpose(1, 2), w.transpose(1, 2), x))
+            x = _relu(stacked_affine(b.transpose(1, 2), w.transpose(1, 2), x))
         bias, weight = self._dueling_head()
-        return _affine(bias.transpose(1, 2), weight.transpose(1, 2), x)
+        return stacked_affine(bias.transpose(1, 2), weight.transpose(1, 2), x)
 
     def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the
@@ -374,4 +387,4 @@ def _acting_q_values(
     x = _hidden_layers(x, weights, biases)
     # A few rows per network: the dueling head on the outputs costs less than folding it into
     # the weights (the fold is a product over every network's last layer).
-    return dueling_fold(_affine(biases[-1], x, weights[-1]))
+    return dueling_fold(stacked_affine(biases[-1], x, weights[-1]))

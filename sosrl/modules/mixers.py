@@ -19,14 +19,13 @@ with the loss kept per sample. This module is the one place that says so.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
 from torch import nn
 from torchrl.modules.models.multiagent import Mixer
 
-from sosrl.modules.dueling import _affine
+from sosrl.modules.dueling import init_layers_, stacked_affine
 from sosrl.streams import mix32_int, stream_id
 
 MIXER_SEED = stream_id("mixer")
@@ -95,17 +94,14 @@ class PerRunQMixer(Mixer):
         with torch.no_grad():
             for r, seed in enumerate(seeds):
                 gen = torch.Generator().manual_seed(mix32_int(seed ^ MIXER_SEED))
-                for w, b in stacked.values():
-                    bound = 1.0 / math.sqrt(w.shape[1])
-                    w[r].uniform_(-bound, bound, generator=gen)
-                    b[r].uniform_(-bound, bound, generator=gen)
+                init_layers_(stacked.values(), r, gen)
         for name, (w, b) in stacked.items():
             self.weights[name] = nn.Parameter(w.to(device))
             self.biases[name] = nn.Parameter(b.to(device))
 
     def _layer(self, name: str, x: torch.Tensor) -> torch.Tensor:
         """Run by run ``x [R, B, in] @ W + b`` → ``[R, B, out]``."""
-        return _affine(self.biases[name], x, self.weights[name])
+        return stacked_affine(self.biases[name], x, self.weights[name])
 
     def mix(self, chosen_action_value: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         r, n, e = self.n_runs, self.n_agents, self.embed

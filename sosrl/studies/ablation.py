@@ -29,7 +29,7 @@ COLUMNS = ("score", "sem", "runs", "change", "change_sem")
 """The columns of each group in ``ablation.csv``, named ``<group>:<column>``."""
 
 
-def study_grid(record: dict) -> dict[str, tuple[Any, ...]] | None:
+def ablation_grid(record: dict) -> dict[str, tuple[Any, ...]] | None:
     """The grid a study directory's record (``study.yaml``) ran with, at its scale, where it
     has the key ``variant``; None otherwise (not an ablation)."""
     study = record.get("study")

@@ -42,7 +42,7 @@ def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
     one of those values of each key named, into ``study_dir/report-KEY=V1,V2,...`` (e.g.
     ``variant=full,text``: two variants of an ablation side by side)."""
     record, cells = read_study(study_dir)
-    grid = ablation.study_grid(record)  # None unless the grid has named variants
+    grid = ablation.ablation_grid(record)  # None unless the grid has named variants
     chosen = parse_only(only, cells)
     cells = [c for c in cells if _chosen(c.values, chosen)]
     if grid is not None:
