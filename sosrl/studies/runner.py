@@ -207,23 +207,7 @@ def run_study(
     ]
     done_before = len(cells) - sum(len(t.cells) for t in tasks)
     bar = progress_bar(len(cells), "cells", "cell", enabled=progress, initial=done_before)
-    if progress and len(units) < len(cells):
-        sizes = ", ".join(str(sum(c.config.train.runs for c in u)) for u in units)
-        trainings = "1 training" if len(units) == 1 else f"{len(units)} trainings"
-        note(bar, f"{len(cells)} cells in {trainings} of {sizes} runs (packed)")
-    if progress and split:
-        note(bar, split)
-    if progress and not local and tasks:
-        note(bar, f"{len(tasks)} trainings on {slots} workers, largest first")
-    for task in tasks if backend.slot_bytes else ():  # a warning: shown without progress too
-        need = sum(bytes_per_run(c.config) * c.config.train.runs for c in task.cells)
-        if need > 0.9 * backend.slot_bytes:
-            note(
-                bar,
-                f"warning: {task.name} needs about {need / 2**30:.1f} GiB, near or over a "
-                f"worker's {backend.slot_bytes / 2**30:.1f} GiB: Dask may stop it (give the "
-                "workers more memory, or fewer runs a cell)",
-            )
+    _announce(bar, backend, cells, units, split, tasks, progress)
     clock = _Clock(sum(unit_cost(t.cells) for t in tasks))
     finished = [done_before]
 
@@ -244,32 +228,65 @@ def run_study(
             clock.add(unit_cost(task.cells))
             if isinstance(outcome, Failure):
                 failures.append((task.name, outcome))
-                for cell in task.cells:  # kept until the cell is done
-                    write_text(cell_dir(study_dir, cell.id) / ERROR_RECORD, outcome.traceback)
-                if progress:
-                    note(bar, f"    {task.name}: FAILED, {_one_line(outcome.error)}")
+                _record_failure(bar, study_dir, task, outcome, progress)
                 continue
-            for name in outcome.lost:
-                note(
-                    bar,
-                    f"warning: {name}'s lease was taken over while it trained (a stall "
-                    "longer than --lease-timeout): its work was done twice, same results",
-                )
-            for cell in outcome.cells:
-                finished[0] += 1
-                bar.update(1)
-                if progress:
-                    where = "" if local else f" on {outcome.host}:{outcome.pid}"
-                    score = f"greedy {cell.score:.1f} {cell.unit}"
-                    if not cell.worked:  # a second driver, or a task re-queued meanwhile
-                        score = f"done by another task, {score}"
-                    note(bar, f"    {cell.id}: {score}{where}  ({clock})")
+            finished[0] += len(outcome.cells)
+            _report_outcome(bar, outcome, clock, progress, local)
     if failures:
         raise StudyFailed(study_dir, failures, len(tasks))
     undone = [c.id for c in cells if cell_state(cell_dir(study_dir, c.id)) != "done"]
     if undone:  # never so by design; said rather than reported as a finished study
         raise StudyFailed(study_dir, [(", ".join(undone), _NOT_DONE)], len(tasks))
     return study_dir
+
+
+def _announce(bar, backend: Backend, cells, units, split, tasks, progress: bool) -> None:
+    """Say how the cells will train (packed trainings, workers) and warn of a training near
+    or over a worker's memory (shown without progress too)."""
+    if progress and len(units) < len(cells):
+        sizes = ", ".join(str(sum(c.config.train.runs for c in u)) for u in units)
+        trainings = "1 training" if len(units) == 1 else f"{len(units)} trainings"
+        note(bar, f"{len(cells)} cells in {trainings} of {sizes} runs (packed)")
+    if progress and split:
+        note(bar, split)
+    if progress and not backend.in_process and tasks:
+        note(bar, f"{len(tasks)} trainings on {backend.slots} workers, largest first")
+    for task in tasks if backend.slot_bytes else ():
+        need = sum(bytes_per_run(c.config) * c.config.train.runs for c in task.cells)
+        if need > 0.9 * backend.slot_bytes:
+            note(
+                bar,
+                f"warning: {task.name} needs about {need / 2**30:.1f} GiB, near or over a "
+                f"worker's {backend.slot_bytes / 2**30:.1f} GiB: Dask may stop it (give the "
+                "workers more memory, or fewer runs a cell)",
+            )
+
+
+def _record_failure(bar, study_dir: Path, task: UnitTask, outcome: Failure, progress: bool):
+    """Keep a failed training's traceback in each of its cells until the cell is done."""
+    for cell in task.cells:
+        write_text(cell_dir(study_dir, cell.id) / ERROR_RECORD, outcome.traceback)
+    if progress:
+        note(bar, f"    {task.name}: FAILED, {_one_line(outcome.error)}")
+
+
+def _report_outcome(bar, outcome, clock: _Clock, progress: bool, local: bool) -> None:
+    """A finished training's cells: one line each (greedy score, where it ran, time left),
+    and a warning where its lease was taken over while it trained."""
+    for name in outcome.lost:
+        note(
+            bar,
+            f"warning: {name}'s lease was taken over while it trained (a stall "
+            "longer than --lease-timeout): its work was done twice, same results",
+        )
+    for cell in outcome.cells:
+        bar.update(1)
+        if progress:
+            where = "" if local else f" on {outcome.host}:{outcome.pid}"
+            score = f"greedy {cell.score:.1f} {cell.unit}"
+            if not cell.worked:  # a second driver, or a task re-queued meanwhile
+                score = f"done by another task, {score}"
+            note(bar, f"    {cell.id}: {score}{where}  ({clock})")
 
 
 _NOT_DONE = Failure(RuntimeError("left unfinished by every task; run the study again"), "")

@@ -10,7 +10,7 @@ data; the loop that drives it is :func:`sosrl.trainers.loop.train`.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -21,7 +21,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import HardUpdate, LossModule
 
 from sosrl.envs.registry import make_env
-from sosrl.experiment import ExperimentConfig, episode_env, in_env_steps
+from sosrl.experiment import ExperimentConfig, TrainConfig, episode_env, in_env_steps
 from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.modules.policy import exploration, exploring_policy, q_actor
@@ -91,23 +91,11 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
     pack = cells if isinstance(cells, Pack) else Pack((cells,))
     cfg = pack.base
     tc = cfg.train
-    runs, agents = pack.runs, cfg.n_agents
     # Every random draw of run r — its world's starts, its initial weights, its agents'
     # exploration, its memories' mini-batches — comes from its own seed (sosrl.streams), so a
     # run trains alike whatever other runs share the tensors.
     seeds = pack.seeds()
-    per_world = pack.world_configs() if len(pack.cells) > 1 else None
-    env = make_env(
-        cfg.task,
-        runs,
-        agents,
-        episode_env(cfg),
-        device=tc.device,
-        seed=cfg.seed,
-        compile_step=tc.compile,
-        per_world=per_world,
-    )
-    env.set_world_seeds(seeds)
+    env = training_env(pack, seeds)
     networks = make_networks(env, tc, seeds)
     net = networks.params
     actor = q_actor(networks.team, env.full_action_spec)
@@ -118,54 +106,13 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
     acting = q_actor(CompiledActing(networks.team), env.full_action_spec) if tc.compile else actor
     policy = exploring_policy(acting, explore)
     loss = make_learner_loss(actor, networks, tc, seeds)
-    obs_spec = env.observation_spec["agents", "observation"]
-    buffer = PerNetworkReplayBuffer(
-        seeds,
-        agents,
-        tc.buffer_size,
-        tc.batch_size,
-        transition_width(obs_spec.shape[-1]),
-        device=env.device,
-        dtype=obs_spec.dtype,
-        same_rows=spec_of(tc.learner).traits.same_rows,  # SPEC §1: a team's joint transitions
-    )
-    collector = Collector(
-        env,
-        policy,
-        frames_per_batch=runs,
-        total_frames=-1,
-        auto_register_policy_transforms=False,
-        # Each batch is consumed (copied into the replay buffer, read by the episode log)
-        # before the next is collected, so the collector may hand out its own buffer instead
-        # of a clone; trajectory ids are not used (episodes are counted by the log).
-        return_same_td=True,
-        track_traj_ids=False,
-    )
-    components = tuple(
-        k.removeprefix("reward_")
-        for k in env.observation_spec["info"].keys()
-        if k.startswith("reward_")
-    )
-    log = EpisodeLog(runs, tc.episodes, components, tc.env_steps)
-    # SPEC §1: every target_update env steps (of train.step_unit), or updates, not converted.
-    copy_every = tc.target_update
-    if tc.target_update_unit == "env":
-        copy_every = in_env_steps(tc.target_update, cfg)
-    target = make_target_updater(loss, copy_every)
+    buffer = replay_memories(env, tc, seeds, cfg.n_agents)
+    collector = step_collector(env, policy, pack.runs)
+    log = episode_log(env, tc, pack.runs)
+    target = make_target_updater(loss, target_period(cfg))
     optim = make_optimizer(trained_parameters(networks, loss), tc.lr)
-    update = make_update(
-        loss,
-        optim,
-        tc.batch_size,
-        runs,
-        agents,
-        compile=tc.compile,
-        unpack=unpacker(tc.learner),
-        reduce=functools.partial(
-            per_network_losses, batch_size=tc.batch_size, runs=runs, learner=tc.learner
-        ),
-    )
-    rows = torch.arange(net.n_networks).reshape(runs, net.n_agents)
+    update = learner_update(loss, optim, tc, pack.runs, cfg.n_agents)
+    rows = torch.arange(net.n_networks).reshape(pack.runs, net.n_agents)
     return Learner(
         env=env,
         net=net,
@@ -184,6 +131,96 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         log_since=log.count.clone(),
         evaluations=[[] for _ in pack.cells],
         finished_at=[None] * len(pack.cells),
+    )
+
+
+def training_env(pack: Pack, seeds: Sequence[int]) -> EnvBase:
+    """The batched env of a pack's ``R`` runs, one world each, world ``r`` seeded by
+    ``seeds[r]`` (each cell's worlds with its own reward parameters when cells are packed)."""
+    cfg, tc = pack.base, pack.base.train
+    per_world = pack.world_configs() if len(pack.cells) > 1 else None
+    env = make_env(
+        cfg.task,
+        pack.runs,
+        cfg.n_agents,
+        episode_env(cfg),
+        device=tc.device,
+        seed=cfg.seed,
+        compile_step=tc.compile,
+        per_world=per_world,
+    )
+    env.set_world_seeds(seeds)
+    return env
+
+
+def replay_memories(
+    env: EnvBase, tc: TrainConfig, seeds: Sequence[int], agents: int
+) -> PerNetworkReplayBuffer:
+    """One replay memory per (run, agent), sized from the env's observation spec."""
+    obs_spec = env.observation_spec["agents", "observation"]
+    return PerNetworkReplayBuffer(
+        seeds,
+        agents,
+        tc.buffer_size,
+        tc.batch_size,
+        transition_width(obs_spec.shape[-1]),
+        device=env.device,
+        dtype=obs_spec.dtype,
+        same_rows=spec_of(tc.learner).traits.same_rows,  # SPEC §1: a team's joint transitions
+    )
+
+
+def step_collector(env: EnvBase, policy: TensorDictSequential, runs: int) -> Collector:
+    """TorchRL's collector of one env step of every world a batch."""
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=runs,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+        # Each batch is consumed (copied into the replay buffer, read by the episode log)
+        # before the next is collected, so the collector may hand out its own buffer instead
+        # of a clone; trajectory ids are not used (episodes are counted by the log).
+        return_same_td=True,
+        track_traj_ids=False,
+    )
+
+
+def episode_log(env: EnvBase, tc: TrainConfig, runs: int) -> EpisodeLog:
+    """The per-run episode records, with every reward term the env reports."""
+    components = tuple(
+        k.removeprefix("reward_")
+        for k in env.observation_spec["info"].keys()
+        if k.startswith("reward_")
+    )
+    return EpisodeLog(runs, tc.episodes, components, tc.env_steps)
+
+
+def target_period(cfg: ExperimentConfig) -> int:
+    """SPEC §1: the target copy every ``target_update`` env steps (of ``train.step_unit``),
+    or updates, not converted."""
+    tc = cfg.train
+    return (
+        in_env_steps(tc.target_update, cfg) if tc.target_update_unit == "env" else tc.target_update
+    )
+
+
+def learner_update(
+    loss: LossModule, optim: torch.optim.Optimizer, tc: TrainConfig, runs: int, agents: int
+) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]:
+    """One gradient step of every network on its mini-batch, the learner's own way of
+    unpacking the batch and keeping its losses per network."""
+    return make_update(
+        loss,
+        optim,
+        tc.batch_size,
+        runs,
+        agents,
+        compile=tc.compile,
+        unpack=unpacker(tc.learner),
+        reduce=functools.partial(
+            per_network_losses, batch_size=tc.batch_size, runs=runs, learner=tc.learner
+        ),
     )
 
 

@@ -107,28 +107,17 @@ def train_pack(
     The other arguments are :func:`train`'s.
     """
     tc = pack.base.train
-    cells = pack.cells
-    hooks_of = [[*stock_hooks(c), *hooks] for c in cells]
-    loggers = list(loggers) if loggers is not None else [None] * len(cells)
+    hooks_of = [[*stock_hooks(c), *hooks] for c in pack.cells]
+    loggers = list(loggers) if loggers is not None else [None] * len(pack.cells)
     perf_logger = pack_logger if pack_logger is not None else loggers[0]
-    if tc.compile:
-        # Each training compiles afresh. Dynamo's caches outlive a training, and a process
-        # that trains many cells one after another (a study's worker) would reach its
-        # recompile limit (8 an env function) after a few env configs and train the later
-        # cells eagerly: a cell's numbers would depend on the cells before it in the process.
-        torch.compiler.reset()
-    learner = build_learner(pack)
-    if resume:
-        if checkpoint is None:
-            raise ValueError("resume needs a checkpoint path")
-        load_checkpoint(learner, checkpoint)
-    net, log, runs = learner.net, learner.log, pack.runs
-    slices = pack.slices()
+    learner = _start(pack, checkpoint, resume)
+    log, runs = learner.log, pack.runs
     start, start_step, last_shown = time.perf_counter(), learner.env_steps, 0.0
     last_loss = last_q = None
     every = tc.eval_every or 1
     # Each cell's evaluations come when its own slowest run has done the next multiple of
     # train.eval_every episodes, as when it trains alone.
+    slices = pack.slices()
     next_eval = [(int(log.count[sl].min()) // every + 1) * every for sl in slices]
     initial = log.progress(learner.env_steps)
     bar = progress_bar(runs * log.budget, "episodes", "ep", enabled=progress, initial=initial)
@@ -139,17 +128,7 @@ def train_pack(
             if log.finished.all():  # also true at once when resuming a finished training
                 break
             step, drawn, losses = iteration(learner, batch, tc.batch_size)
-            for c, sl in enumerate(slices):
-                if learner.finished_at[c] is None and log.finished[sl].all():
-                    learner.finished_at[c] = step  # where the cell's training ends, alone
-                done = int(log.count[sl].min())
-                if hooks_of[c] and tc.eval_every and done >= next_eval[c]:
-                    if not log.finished[sl].all():  # at the end the final hook runs instead
-                        nets = learner.deployed(_cell_nets(net, pack, c))
-                        ctx = HookContext(cells[c], nets, step, done, False, loggers[c])
-                        values = run_hooks(hooks_of[c], ctx)
-                        learner.evaluations[c].append({"env_steps": step, **values})
-                    next_eval[c] += tc.eval_every
+            _evaluate_cells(learner, slices, hooks_of, loggers, next_eval, step)
             if step % tc.log_every == 0 and writers:
                 if drawn is not None:
                     last_loss, last_q = losses, mean_q(learner.q_net, learner.buffer.stored, drawn)
@@ -168,8 +147,58 @@ def train_pack(
     if checkpoint is not None:
         save_checkpoint(learner, checkpoint)
     learner.collector.shutdown()
+    return _cell_results(learner, hooks_of, loggers)
+
+
+def _start(pack: Pack, checkpoint: Path | None, resume: bool) -> Learner:
+    """The pack's learner, built afresh, or resumed from ``checkpoint``."""
+    if pack.base.train.compile:
+        # Each training compiles afresh. Dynamo's caches outlive a training, and a process
+        # that trains many cells one after another (a study's worker) would reach its
+        # recompile limit (8 an env function) after a few env configs and train the later
+        # cells eagerly: a cell's numbers would depend on the cells before it in the process.
+        torch.compiler.reset()
+    learner = build_learner(pack)
+    if resume:
+        if checkpoint is None:
+            raise ValueError("resume needs a checkpoint path")
+        load_checkpoint(learner, checkpoint)
+    return learner
+
+
+def _evaluate_cells(
+    learner: Learner,
+    slices: list[slice],
+    hooks_of: list[list[EvalHook]],
+    loggers: list,
+    next_eval: list[int],
+    step: int,
+) -> None:
+    """After env step ``step``: note the cells whose runs have all finished, and run a cell's
+    hooks when its slowest run has done its next ``train.eval_every`` episodes (``next_eval``,
+    advanced in place)."""
+    pack, log, tc = learner.pack, learner.log, learner.pack.base.train
+    for c, sl in enumerate(slices):
+        if learner.finished_at[c] is None and log.finished[sl].all():
+            learner.finished_at[c] = step  # where the cell's training ends, alone
+        done = int(log.count[sl].min())
+        if hooks_of[c] and tc.eval_every and done >= next_eval[c]:
+            if not log.finished[sl].all():  # at the end the final hook runs instead
+                nets = learner.deployed(_cell_nets(learner.net, pack, c))
+                ctx = HookContext(pack.cells[c], nets, step, done, False, loggers[c])
+                values = run_hooks(hooks_of[c], ctx)
+                learner.evaluations[c].append({"env_steps": step, **values})
+            next_eval[c] += tc.eval_every
+
+
+def _cell_results(
+    learner: Learner, hooks_of: list[list[EvalHook]], loggers: list
+) -> list[TrainResult]:
+    """Each cell's result at the end of training: its final networks, its final hooks, its
+    greedy test and its share of the episode log."""
+    pack, log = learner.pack, learner.log
     results = []
-    for c, (cell, sl) in enumerate(zip(cells, slices, strict=True)):
+    for c, (cell, sl) in enumerate(zip(pack.cells, pack.slices(), strict=True)):
         final = learner.deployed(_cell_nets(learner.final, pack, c))
         history, steps = learner.evaluations[c], learner.finished_at[c]
         if hooks_of[c]:
@@ -178,7 +207,7 @@ def train_pack(
             values = run_hooks(hooks_of[c], ctx)
             history.append({"env_steps": steps, **values})
         greedy = greedy_test_of(cell, final, cell.seed, cell.train.device)
-        episodes = log if len(cells) == 1 else log.of_runs(sl)
+        episodes = log if len(pack.cells) == 1 else log.of_runs(sl)
         results.append(TrainResult(final, episodes, greedy, steps, history))
     return results
 

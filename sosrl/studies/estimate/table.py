@@ -21,6 +21,32 @@ SIDE_BY_SIDE = (1.1, 1.4)
 
 def study_notes(est: StudyEstimate) -> list[str]:
     """What the figures rest on, for the study at hand."""
+    notes = [*_step_notes(est)]
+    wall = _wall_note(est)
+    if wall:
+        notes.append(wall)
+    notes.append(
+        "eval s: the greedy test ending the training and the study's tests (noise levels × "
+        "team sizes × network sets × episodes, in transfer_test's batches), each batch counted "
+        "at its step cap with min(eval.sets, runs) sets: an upper bound (a batch ends with its "
+        "slowest episode; box-pushing tests only the runs that passed their greedy test)."
+    )
+    notes += _memory_notes(est)
+    if any(t.resumes_at for t in est.trainings):
+        notes.append("a training with a checkpoint is counted from its step there.")
+    writes = sum(t.checkpoints for t in est.trainings)
+    notes.append(
+        "left out: the start of the process"
+        + (" and of the Dask cluster" if not est.workers.local else "")
+        + ", TensorBoard's writes, checkpoint writes (train.checkpoint_every"
+        + (f"; {writes:,} in all here" if writes else "")
+        + ") and episode videos."
+    )
+    return notes
+
+
+def _step_notes(est: StudyEstimate) -> list[str]:
+    """How the env steps a run and the seconds an env step were priced."""
     notes = []
     marks = {e.mark for t in est.trainings for e in t.cells}
     steps = []
@@ -57,33 +83,38 @@ def study_notes(est: StudyEstimate) -> list[str]:
             f"speed-up at their runs (docs/performance.md), + {COMPILE_SECONDS:g} s of "
             "compilation each."
         )
+    return notes
+
+
+def _wall_note(est: StudyEstimate) -> str | None:
+    """How the wall time was simulated over the workers (None for one local process)."""
     workers = est.workers
-    if workers.slots > 1 or not workers.local:
-        text = (
-            "wall time: the trainings handed out in the runner's order (largest first by "
-            f"cost) to the first free of {workers.slots} workers (simulated)"
-        )
-        if est.slowdown > 1:
-            text += (
-                f"; {workers.slots} workers × {est.threads} thread(s) share {workers.cores} "
-                f"cores: every time × {est.slowdown:.2f}"
-            )
-        if workers.remote:
-            text += "; timed on this machine: the cluster's workers may be faster or slower"
-        else:
-            low, high = (_duration(est.wall_s * f) for f in SIDE_BY_SIDE)
-            text += (
-                "; trainings side by side also share caches and memory bandwidth, not counted "
-                f"here: {SIDE_BY_SIDE[0]}–{SIDE_BY_SIDE[1]}× slower, as measured on a 2-core VM "
-                f"(docs/cluster.md), would make it {low}–{high}"
-            )
-        notes.append(text + ".")
-    notes.append(
-        "eval s: the greedy test ending the training and the study's tests (noise levels × "
-        "team sizes × network sets × episodes, in transfer_test's batches), each batch counted "
-        "at its step cap with min(eval.sets, runs) sets: an upper bound (a batch ends with its "
-        "slowest episode; box-pushing tests only the runs that passed their greedy test)."
+    if not (workers.slots > 1 or not workers.local):
+        return None
+    text = (
+        "wall time: the trainings handed out in the runner's order (largest first by "
+        f"cost) to the first free of {workers.slots} workers (simulated)"
     )
+    if est.slowdown > 1:
+        text += (
+            f"; {workers.slots} workers × {est.threads} thread(s) share {workers.cores} "
+            f"cores: every time × {est.slowdown:.2f}"
+        )
+    if workers.remote:
+        text += "; timed on this machine: the cluster's workers may be faster or slower"
+    else:
+        low, high = (_duration(est.wall_s * f) for f in SIDE_BY_SIDE)
+        text += (
+            "; trainings side by side also share caches and memory bandwidth, not counted "
+            f"here: {SIDE_BY_SIDE[0]}–{SIDE_BY_SIDE[1]}× slower, as measured on a 2-core VM "
+            f"(docs/cluster.md), would make it {low}–{high}"
+        )
+    return text + "."
+
+
+def _memory_notes(est: StudyEstimate) -> list[str]:
+    """How the peak memory was priced, and the trainings that may not fit a worker."""
+    workers, notes = est.workers, []
     notes.append(
         f"peak MB: this process's RSS before the calibration ({_mb(est.base_bytes)} MB) + the "
         "memory estimate that sizes packs (replay memories twice, for checkpoints; networks, "
@@ -109,16 +140,6 @@ def study_notes(est: StudyEstimate) -> list[str]:
             "(replay memories, networks), to this process's RSS; the CUDA path's figures were "
             "never checked against a run."
         )
-    if any(t.resumes_at for t in est.trainings):
-        notes.append("a training with a checkpoint is counted from its step there.")
-    writes = sum(t.checkpoints for t in est.trainings)
-    notes.append(
-        "left out: the start of the process"
-        + (" and of the Dask cluster" if not workers.local else "")
-        + ", TensorBoard's writes, checkpoint writes (train.checkpoint_every"
-        + (f"; {writes:,} in all here" if writes else "")
-        + ") and episode videos."
-    )
     return notes
 
 
