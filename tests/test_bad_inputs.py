@@ -363,6 +363,16 @@ def RENDER(id: str, options: str, *names: str, setup=(), argparse=False) -> Case
     return C(id, f"render --frame {options}", *names, setup=setup, argparse=argparse)
 
 
+REFERENCE = "window_start,window_end,seed1\n0,2,0.5\n"
+
+
+def COMPARE(id: str, options: str, *names: str, setup=(), run="{run}", argparse=False) -> Case:
+    """``sosrl compare`` of ``run`` against a good reference table ``{tmp}/ref.csv`` into a new
+    ``{tmp}/cmp`` (what ``options`` and ``setup`` do not change)."""
+    argv = f"compare {run} --reference {{tmp}}/ref.csv --out {{tmp}}/cmp {options}"
+    return C(id, argv, *names, setup=[write("{tmp}/ref.csv", REFERENCE), *setup], argparse=argparse)
+
+
 PWNED = "{tmp}/PWNED"
 """What a YAML tag that runs a command would create (the hashes would see it)."""
 RUN_TAG = f'!!python/object/apply:os.system ["touch {PWNED}"]'
@@ -889,6 +899,31 @@ ARGUMENTS = [
     C("doctor-not-a-run", "doctor {empty}", "{empty}"),
     C("doctor-a-file", "doctor {file}", "{file}"),
     C("unknown-command", "frobnicate", "frobnicate", argparse=True),
+    COMPARE("compare-no-such-run", "", "RUN_DIR", run="{tmp}/missing"),
+    COMPARE("compare-study-dir", "", "RUN_DIR", run="{study}"),
+    COMPARE(
+        "compare-episodes-truncated", "", "episodes.npz", setup=[truncate("{run}/episodes.npz")]
+    ),
+    COMPARE("compare-reference-missing", "--reference {tmp}/none.csv", "{tmp}/none.csv"),
+    COMPARE(
+        "compare-reference-no-header",
+        "",
+        "ref.csv",
+        "window_start",
+        setup=[write("{tmp}/ref.csv", "0,2,0.5\n")],
+    ),
+    COMPARE(
+        "compare-reference-fraction-over-1",
+        "",
+        "ref.csv",
+        "[0, 1]",
+        setup=[write("{tmp}/ref.csv", "window_start,window_end,a\n0,2,50\n")],
+    ),
+    COMPARE("compare-out-not-empty", "--out {studies}", "--out"),
+    COMPARE("compare-out-a-file", "--out {file}", "--out"),
+    COMPARE("compare-label-with-slash", "--label a/b", "--label"),
+    COMPARE("compare-labels-too-many", "--label a --label b", "--label"),
+    C("compare-no-reference", "compare {run} --out {tmp}/cmp", "--reference", argparse=True),
     STUDY("study-estimate-with-status", "--estimate --status", "--estimate"),
     STUDY("study-estimate-override-sets-grid-key", "--estimate n_agents=3", "n_agents"),
     STUDY("study-estimate-no-medium-scale", "--estimate --scale medium", "--scale"),
