@@ -403,7 +403,7 @@ def test_a_shared_run_with_agent_indices_trains_tests_and_plays_from_the_cli(tmp
 @pytest.mark.parametrize("learner", ["vdn", "qmix", "shared"])
 def test_every_learner_trains_on_cuda(learner):
     from sosrl.trainers.learner import build_learner
-    from sosrl.trainers.loop import iteration
+    from sosrl.trainers.loop import step_learner
 
     cfg = load_config(
         "box_pushing",
@@ -418,9 +418,8 @@ def test_every_learner_trains_on_cuda(learner):
     built = build_learner(cfg)
     params = trained_parameters_of(built)
     start = [p.detach().clone() for p in params]
-    batches = iter(built.collector)
     for _ in range(40):
-        losses = iteration(built, next(batches), cfg.train.batch_size)[2]
+        losses = step_learner(built)[2]
     built.collector.shutdown()
     assert losses.device.type == "cuda" and losses.shape == (3,) and losses.isfinite().all()
     for p, p0 in zip(params, start, strict=True):

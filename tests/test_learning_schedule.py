@@ -21,7 +21,7 @@ from sosrl.rollouts.protocol import greedy_test_of
 from sosrl.streams import run_seeds
 from sosrl.trainers.checkpoint import check_belongs, save_checkpoint
 from sosrl.trainers.learner import Learner, build_learner, snapshot
-from sosrl.trainers.loop import iteration, train, train_pack
+from sosrl.trainers.loop import iteration, step_learner, train, train_pack
 from sosrl.trainers.pack import Pack, difference
 
 SMALL = [*EASY_LAYOUT, "train.runs=2", "train.batch_size=8"]
@@ -55,9 +55,8 @@ def optimizer_steps(learner: Learner) -> set[int]:
 
 def drive(learner: Learner, steps: int, each=None) -> None:
     """``steps`` iterations of the trainer's loop; ``each(step, losses)`` after each."""
-    batches = iter(learner.collector)
     for _ in range(steps):
-        step, _, losses = iteration(learner, next(batches), learner.pack.base.train.batch_size)
+        step, _, losses = step_learner(learner)
         if each is not None:
             each(step, losses)
 

@@ -357,7 +357,7 @@ def test_compiled_update_follows_the_eager_one():
     from torch._dynamo.utils import counters
 
     from sosrl.trainers.learner import build_learner
-    from sosrl.trainers.loop import iteration
+    from sosrl.trainers.loop import step_learner
 
     counters.clear()
     nets = []
@@ -366,8 +366,7 @@ def test_compiled_update_follows_the_eager_one():
             "box_pushing", [*EASY, "train.runs=3", "n_agents=2", f"train.compile={compiled}"]
         )
         learner = build_learner(cfg)
-        batches = iter(learner.collector)
-        losses = [iteration(learner, next(batches), cfg.train.batch_size)[2] for _ in range(60)]
+        losses = [step_learner(learner)[2] for _ in range(60)]
         learner.collector.shutdown()
         nets.append((learner.net, losses[-1]))
     (eager, eager_loss), (compiled, compiled_loss) = nets
@@ -406,15 +405,14 @@ def test_an_iterations_clock_sees_its_phases_in_order_and_changes_nothing():
 @pytest.mark.parametrize("compiled", [False, True], ids=["eager", "compiled"])
 def test_the_trainer_trains_on_cuda(compiled):
     from sosrl.trainers.learner import build_learner
-    from sosrl.trainers.loop import iteration
+    from sosrl.trainers.loop import step_learner
 
     overrides = ["train.runs=3", "n_agents=2", "train.device=cuda", f"train.compile={compiled}"]
     cfg = load_config("box_pushing", [*EASY, *overrides])
     learner = build_learner(cfg)
     start = [p.detach().clone() for p in learner.net.parameters()]
-    batches = iter(learner.collector)
     for _ in range(40):
-        losses = iteration(learner, next(batches), cfg.train.batch_size)[2]
+        losses = step_learner(learner)[2]
     learner.collector.shutdown()
     assert losses.device.type == "cuda" and losses.shape == (6,) and losses.isfinite().all()
     for p, p0 in zip(learner.net.parameters(), start, strict=True):

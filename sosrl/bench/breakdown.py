@@ -5,7 +5,7 @@ does, warms it up, and then times every phase of each step (:data:`PHASES`): ins
 ``Collector``, the policy's call, the env's step and its partial resets are timed by wrapping
 those methods of this learner's own policy and env; the rest of the collector's work is what
 remains of its batch; the phases after collection are marked by
-:func:`~sosrl.trainers.loop.iteration`'s ``clock``. The floor (the bare update arithmetic for
+:func:`~sosrl.trainers.loop.step_learner`'s ``clock``. The floor (the bare update arithmetic for
 the same networks, :func:`~sosrl.bench.training.floor_loop`) is timed in turns with it, so that
 the step and the floor are compared at one machine speed.
 
@@ -25,7 +25,7 @@ import torch._dynamo
 from sosrl.bench.training import Loop, floor_loop, sync, time_side_by_side
 from sosrl.experiment import load_config
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration
+from sosrl.trainers.loop import step_learner
 
 PHASES: dict[str, str] = {
     "policy": "the policy's call (QValueActor, PerRunEGreedyModule)",
@@ -121,13 +121,10 @@ def breakdown_loop(
     learner.policy.forward = _timing(learner.policy.forward, clock, "policy")
     learner.env.step = _timing(learner.env.step, clock, "env_step")
     learner.env.maybe_reset = _timing(learner.env.maybe_reset, clock, "env_resets")
-    batches = iter(learner.collector)
 
     def step() -> None:
         clock.start()
-        batch = next(batches)
-        clock("collector")
-        iteration(learner, batch, cfg.train.batch_size, clock)
+        step_learner(learner, clock)
 
     for _ in range(warmup):
         step()

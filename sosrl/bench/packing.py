@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from sosrl.bench.training import Loop, TrainBenchResult, bench_config, row, time_side_by_side
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration
+from sosrl.trainers.loop import step_learner
 from sosrl.trainers.pack import Pack
 
 W_F = (0.0, 0.1, 1.0, 10.0, 100.0)
@@ -32,10 +32,9 @@ def packed_loop(
     """The cells as one training: one iteration steps all ``len(w_f)·R`` runs."""
     cells = _cells(runs, agents, device, compile, w_f)
     learner = build_learner(Pack(tuple(cells)))
-    batches, batch_size = iter(learner.collector), cells[0].train.batch_size
 
     def step() -> None:
-        iteration(learner, next(batches), batch_size)
+        step_learner(learner)
 
     name = "study_packed_compiled" if compile else "study_packed"
     return Loop(name, learner.pack.runs, step, warmup=100, close=learner.collector.shutdown)
@@ -47,12 +46,10 @@ def one_by_one_loop(
     """The cells as trainings of their own, stepped in turn: one step of each per step."""
     cells = _cells(runs, agents, device, compile, w_f)
     learners = [build_learner(cfg) for cfg in cells]
-    streams = [iter(learner.collector) for learner in learners]
-    batch_size = cells[0].train.batch_size
 
     def step() -> None:
-        for learner, batches in zip(learners, streams, strict=True):
-            iteration(learner, next(batches), batch_size)
+        for learner in learners:
+            step_learner(learner)
 
     def close() -> None:
         for learner in learners:

@@ -47,7 +47,7 @@ from sosrl.experiment.learners import LEARNERS as REGISTRY
 from sosrl.modules.dueling import BatchedDuelingQNet, max_q
 from sosrl.trainers.components import MULTI_AGENT_KEYS, compile_with_backward, make_optimizer
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration
+from sosrl.trainers.loop import step_learner
 
 
 @dataclass
@@ -222,10 +222,9 @@ def sosrl_loop(
     extra = [f"train.learner={learner}"] if learner else []
     cfg = bench_config(task, runs, agents, device, compile, extra)
     trainer = build_learner(cfg)
-    batches = iter(trainer.collector)
 
     def step() -> None:
-        iteration(trainer, next(batches), cfg.train.batch_size)
+        step_learner(trainer)
 
     # Warm-up past the first updates (and, compiled, past compilation).
     name = row_name("sosrl", learner, compile)

@@ -10,7 +10,7 @@ data; the loop that drives it is :func:`sosrl.trainers.loop.train`.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -77,6 +77,8 @@ class Learner:
     """Per cell, what the evaluation hooks returned so far, in order."""
     finished_at: list[int | None] = field(default_factory=list)
     """Per cell, the env step at which its last run finished its budget (None before)."""
+    batches: Iterator | None = field(default=None, repr=False)
+    """The collector's batches as :func:`~sosrl.trainers.loop.step_learner` draws them."""
 
     def deployed(self, nets: BatchedDuelingQNet) -> BatchedDuelingQNet:
         """``nets`` (rows of ``net`` or ``final``) as the agent networks a team deploys,

@@ -268,5 +268,19 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     return step, drawn, losses
 
 
+def step_learner(learner: Learner, clock: Callable[[str], None] | None = None):
+    """Collect the next env step of every run and apply it (:func:`iteration`, with the
+    learner's own mini-batch size): the one way to drive a learner by hand, a step at a time
+    (benches, the estimate's calibration, tests). With ``clock``, the collection is phase
+    ``"collector"`` (timed from the caller's start of the step), then :func:`iteration`'s.
+    Returns what :func:`iteration` returns."""
+    if learner.batches is None:
+        learner.batches = iter(learner.collector)
+    batch = next(learner.batches)
+    if clock is not None:
+        clock("collector")
+    return iteration(learner, batch, learner.pack.base.train.batch_size, clock)
+
+
 def _no_clock(phase: str) -> None:
     pass

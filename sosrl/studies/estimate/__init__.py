@@ -7,7 +7,7 @@ checked against a study directory that exists), :func:`~sosrl.studies.units.plan
 have work left — and then each training is priced:
 
 * **Training.** The pack's learner is built (:func:`~sosrl.trainers.learner.build_learner`,
-  eager) and stepped with :func:`~sosrl.trainers.loop.iteration` until its memories hold a
+  eager) and stepped with :func:`~sosrl.trainers.loop.step_learner` until its memories hold a
   mini-batch, then for :data:`CALIBRATION_STEPS` env steps (at most
   :data:`CALIBRATION_SECONDS`), every one with an update, each phase timed by
   :class:`~sosrl.bench.breakdown.PhaseClock`: the acting part (collector, policy, env, replay

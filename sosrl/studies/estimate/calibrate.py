@@ -1,7 +1,7 @@
 """The calibrations that an estimate's figures rest on, each made once on this machine.
 
 * **A training**: the pack's learner built (:func:`~sosrl.trainers.learner.build_learner`,
-  eager, with :func:`calibration_config`) and stepped with :func:`~sosrl.trainers.loop.iteration`
+  eager, with :func:`calibration_config`) and stepped with :func:`~sosrl.trainers.loop.step_learner`
   until its memories hold a mini-batch and a few updates of warm-up, then timed for
   :data:`CALIBRATION_STEPS` env steps (at most :data:`CALIBRATION_SECONDS`), every one with an
   update, each phase timed by :class:`~sosrl.bench.breakdown.PhaseClock`: the acting part and
@@ -36,7 +36,7 @@ from sosrl.experiment import ExperimentConfig
 from sosrl.modules.policy import q_net_for_env
 from sosrl.rollouts.episode import play
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration
+from sosrl.trainers.loop import step_learner
 from sosrl.trainers.memory import REPLAY_COPIES, memory_parts
 from sosrl.trainers.pack import Pack
 
@@ -140,10 +140,9 @@ class Calibrator:
         started = time.perf_counter()
         learner = build_learner(Pack(cells))
         built = time.perf_counter()
-        batches = iter(learner.collector)
         try:
             while learner.buffer.filled < batch + WARM_UPDATES:
-                iteration(learner, next(batches), batch)
+                step_learner(learner)
             clock = PhaseClock(cells[0].train.device)
             clock.reset()
             timed_from = time.perf_counter()
@@ -151,9 +150,7 @@ class Calibrator:
                 if clock.steps >= MIN_STEPS and time.perf_counter() - timed_from > self.seconds:
                     break
                 clock.start()
-                step = next(batches)
-                clock("collector")
-                iteration(learner, step, batch, clock)
+                step_learner(learner, clock)
             grown = rss_bytes() - before
             counts, steps = learner.log.count, learner.env_steps
             lengths, endings = [], []
@@ -169,7 +166,7 @@ class Calibrator:
                 )
         finally:
             learner.collector.shutdown()
-        del learner, batches
+        del learner
         totals, n = clock.totals, max(clock.steps, 1)
         update = totals["draw"] + totals["update"]
         return TrainingCalibration(
