@@ -62,20 +62,29 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def _rate(step: Callable[[int], None], num_envs: int, min_time: float, device: str) -> float:
-    """Env-steps per second of ``step(i)``, timed for at least ``min_time`` s after a warm-up."""
-    for i in range(3):
+def seconds_per_call(
+    step: Callable[[int], None], min_time: float, device: str, warmup: int, check_every: int = 10
+) -> float:
+    """Seconds per call of ``step(i)`` after ``warmup`` calls, timed for at least ``min_time``:
+    the clock is read (the device synced first) every ``check_every`` calls. ``i`` counts the
+    calls, from 0 in the warm-up and again in the timed ones. Every benchmark's timer."""
+    for i in range(warmup):
         step(i)
     sync(device)
     n, start = 0, time.perf_counter()
     while True:
         step(n)
         n += 1
-        if n % 8 == 0:
+        if n % check_every == 0:
             sync(device)
             elapsed = time.perf_counter() - start
             if elapsed >= min_time:
-                return n * num_envs / elapsed
+                return elapsed / n
+
+
+def _rate(step: Callable[[int], None], num_envs: int, min_time: float, device: str) -> float:
+    """Env-steps per second of ``step(i)``, timed for at least ``min_time`` s after a warm-up."""
+    return num_envs / seconds_per_call(step, min_time, device, warmup=3, check_every=8)
 
 
 def _action_pool(num_envs: int, n_agents: int, device: str, seed: int) -> list[torch.Tensor]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import statistics
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
@@ -38,7 +37,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import EGreedyModule, MultiAgentMLP, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
-from sosrl.bench.envs import sync
+from sosrl.bench.envs import seconds_per_call, sync
 from sosrl.envs.box_pushing import BoxPushingEnv
 from sosrl.envs.registry import make_env
 from sosrl.envs.step import N_ACTIONS
@@ -81,18 +80,7 @@ class Loop:
 
 def _timed(step: Callable[[], None], min_time: float, device: str, warmup: int) -> float:
     """Seconds per call of ``step`` after ``warmup`` calls, timed for at least ``min_time``."""
-    for _ in range(warmup):
-        step()
-    sync(device)
-    n, start = 0, time.perf_counter()
-    while True:
-        step()
-        n += 1
-        if n % 10 == 0:
-            sync(device)
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time:
-                return elapsed / n
+    return seconds_per_call(lambda _: step(), min_time, device, warmup)
 
 
 def time_side_by_side(
