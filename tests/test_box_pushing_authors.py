@@ -2,6 +2,7 @@
 walls, check points, sensor, goal and collision tests, rewards and outcomes, each computed by
 hand from the facts of their code, and each key's default leaving the paper's model as it was."""
 
+import dataclasses
 import math
 
 import pytest
@@ -268,3 +269,21 @@ def test_the_gridded_wall_test_equals_the_test_against_every_wall_point():
         expected |= (ox * ox + oy * oy < 225.0).any(-1)
         assert torch.equal(points_collide(params, points), expected)
     assert 0 < int(points_collide(params, ring).sum()) < len(ring)
+
+
+def test_every_contact_variant_has_its_test_and_a_misspelt_variant_is_refused():
+    from typing import get_args
+
+    from sosrl.envs.box_pushing.config import CollisionTest, GoalTest
+    from sosrl.envs.box_pushing.contact import COLLISION_TESTS, GOAL_TESTS
+
+    assert set(COLLISION_TESTS) == set(get_args(CollisionTest))
+    assert set(GOAL_TESTS) == set(get_args(GoalTest))
+    params = BoxPushingParams.from_config(authors(), "cpu", torch.float64)
+    for field in ("collision_test", "goal_test", "sensor_obstacles", "goal_bearing"):
+        with pytest.raises(ValueError, match=f"^{field} must be one of"):
+            dataclasses.replace(params, **{field: "check_point"})
+    rewards = BoxPushingRewards.of([authors()], "cpu", torch.float64)
+    for field in ("rotation_reward", "goal_and_collision"):
+        with pytest.raises(ValueError, match=f"^{field} must be one of"):
+            dataclasses.replace(rewards, **{field: "headings"})

@@ -9,9 +9,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal, get_args
 
 from sosrl.config import check
+
+GoalTest = Literal["outline", "check_points"]
+CollisionTest = Literal["path", "check_points"]
+SensorObstacles = Literal["extent", "centre"]
+GoalBearing = Literal["box_to_goal", "goal_in_box"]
+RotationReward = Literal["goal_angle", "heading"]
+GoalAndCollision = Literal["collision", "success"]
+"""The variants of the task's rules (SPEC §2, the paper's text or the authors'), each one type:
+the config's fields, the env's constants (:class:`~sosrl.envs.box_pushing.dynamics.
+BoxPushingParams`, :class:`~sosrl.envs.box_pushing.reward.BoxPushingRewards`) and the tables
+that pick a rule by them (:mod:`~sosrl.envs.box_pushing.contact`) share them."""
+
+
+def check_variants(obj: Any, variants: dict[str, Any]) -> None:
+    """Refuse a field of ``obj`` that holds none of its variant type's values (ValueError
+    naming it): the env's constants are built with known variants only, so that no rule
+    silently matches nothing."""
+    for field, kind in variants.items():
+        value = getattr(obj, field)
+        if value not in get_args(kind):
+            raise ValueError(f"{field} must be one of {get_args(kind)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -48,11 +69,11 @@ class BoxPushingConfig:
     its 160)."""
     wall_tolerance: float = 5.0
     """With ``walls: points``: a wall point closer than this to the box is a collision, px."""
-    goal_test: Literal["outline", "check_points"] = "outline"
+    goal_test: GoalTest = "outline"
     """How success is tested (SPEC §2, "Episode end"): the ``outline`` at every substep (max
     corner x >= goal_line_x), or any of the check points at the step's end pose beyond the line
     (x > goal_line_x, the authors')."""
-    collision_test: Literal["path", "check_points"] = "path"
+    collision_test: CollisionTest = "path"
     """How collisions are tested (SPEC §2): the ``path`` — the outline at every substep touches
     an obstacle disc, a wall edge, or comes within ``wall_tolerance`` of a wall point; or the
     ``check_points`` at the step's end pose only (the authors'): one strictly inside an
@@ -62,7 +83,7 @@ class BoxPushingConfig:
     """The box's perimeter check points (SPEC §2): points on each long side, corners included,
     spaced evenly; points strictly between the corners of each short side. (9, 3): the
     authors' 24. Box-frame offsets are truncated towards zero to whole pixels, as theirs."""
-    sensor_obstacles: Literal["extent", "centre"] = "extent"
+    sensor_obstacles: SensorObstacles = "extent"
     """What of an obstacle the sensor sees (SPEC §2, "Observation"): any point of its disc
     (``extent``), or only its centre (``centre``, the authors'). Wall points are always seen as
     points, wall edges exactly."""
@@ -70,7 +91,7 @@ class BoxPushingConfig:
     """The axis from which the sensor's sectors and the goal angle are measured, in degrees
     counter-clockwise from the box x-axis (its length). The authors measure from the box's
     width axis, -90 for their upright start (SPEC §2)."""
-    goal_bearing: Literal["box_to_goal", "goal_in_box"] = "box_to_goal"
+    goal_bearing: GoalBearing = "box_to_goal"
     """s9's angle (SPEC §2): the sensor axis relative to the centre-to-goal direction
     (``box_to_goal``, the paper's text) or the goal's direction in the sensor's frame
     (``goal_in_box``, the authors'): the same angle of opposite sign."""
@@ -97,14 +118,14 @@ class BoxPushingConfig:
     """R_dis = (D_old - D_new) · distance_scale."""
     rotation_offset: float = 0.98
     """R_rot = cos(α2 - α1) - rotation_offset."""
-    rotation_reward: Literal["goal_angle", "heading"] = "goal_angle"
+    rotation_reward: RotationReward = "goal_angle"
     """α of R_rot (SPEC §2): the goal angle θ_g (the paper's text), or the box's heading, so
     that R_rot = cos(Δθ) - rotation_offset for the step's own turn Δθ (the authors')."""
     collision_reward: float = -900.0
     """R_col on a collision."""
     goal_reward: float = 900.0
     """R_goal on success."""
-    goal_and_collision: Literal["collision", "success"] = "collision"
+    goal_and_collision: GoalAndCollision = "collision"
     """A step that both reaches the goal and collides (SPEC §2 tie rule): a ``collision`` (no
     goal reward), or a ``success`` paid both rewards (the authors')."""
     max_steps: int = 500

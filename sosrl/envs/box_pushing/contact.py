@@ -18,29 +18,38 @@ does not depend on how many worlds are tested beside it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
+from sosrl.envs.box_pushing.config import CollisionTest, GoalTest
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams, Path
 from sosrl.envs.geometry import box_reach, near_points, point_box_sqdist, to_world
 
 
 def contact_along(params: BoxPushingParams, path: Path) -> tuple[torch.Tensor, torch.Tensor]:
     """Collision and goal tests of the step whose substep poses are ``path`` → ``([E], [E])``
-    bool: whether the box collided, and whether it reached the goal."""
+    bool: whether the box collided, and whether it reached the goal (the config's tests, from
+    :data:`COLLISION_TESTS` and :data:`GOAL_TESTS`)."""
     points = None
-    if params.collision_test == "check_points" or params.goal_test == "check_points":
+    if CHECK_POINTS in (params.collision_test, params.goal_test):
         points = check_points(params, path.end())  # [E, C, 2]
-    if params.collision_test == "check_points":
-        collided = points_collide(params, points)
-    else:
-        collided = outline_collides(params, path)
-    if params.goal_test == "check_points":
-        reached = points[..., 0].amax(dim=-1) > params.goal_line_x
-    else:
-        cos, sin = torch.cos(path.theta), torch.sin(path.theta)
-        reach_x, _ = box_reach(cos, sin, params.half_extents)
-        reached = (path.x + reach_x).amax(dim=0) >= params.goal_line_x
+    collided = COLLISION_TESTS[params.collision_test](params, path, points)
+    reached = GOAL_TESTS[params.goal_test](params, path, points)
     return collided, reached
+
+
+def outline_reaches(params: BoxPushingParams, path: Path, points=None) -> torch.Tensor:
+    """``[E]``: at some substep of ``path`` the outline reaches the goal line (x ≥ line)."""
+    cos, sin = torch.cos(path.theta), torch.sin(path.theta)
+    reach_x, _ = box_reach(cos, sin, params.half_extents)
+    return (path.x + reach_x).amax(dim=0) >= params.goal_line_x
+
+
+def points_reach(params: BoxPushingParams, path: Path, points: torch.Tensor) -> torch.Tensor:
+    """``[E]``: a check point of the end pose ``points`` ``[E, C, 2]`` lies beyond the goal line
+    (x > line, strictly)."""
+    return points[..., 0].amax(dim=-1) > params.goal_line_x
 
 
 def check_points(params: BoxPushingParams, pose: torch.Tensor) -> torch.Tensor:
@@ -91,3 +100,21 @@ def points_collide(params: BoxPushingParams, points: torch.Tensor) -> torch.Tens
         dx, dy = px - ox, py - oy
         hit = hit | ((dx * dx + dy * dy).amin(dim=-1) < r * r)
     return hit
+
+
+CHECK_POINTS = "check_points"
+"""The authors' tests' name, in both :data:`CollisionTest` and :data:`GoalTest`: the end
+pose's check points are computed once for either."""
+
+COLLISION_TESTS: dict[CollisionTest, Callable[..., torch.Tensor]] = {
+    "path": lambda params, path, points: outline_collides(params, path),
+    CHECK_POINTS: lambda params, path, points: points_collide(params, points),
+}
+"""``collision_test`` → its test ``(params, path, points) → [E]`` (SPEC §2)."""
+
+GOAL_TESTS: dict[GoalTest, Callable[..., torch.Tensor]] = {
+    "outline": outline_reaches,
+    CHECK_POINTS: points_reach,
+}
+"""``goal_test`` → its test ``(params, path, points) → [E]`` (SPEC §2). A test holds that both
+tables hold every variant of their type, no more."""

@@ -16,7 +16,14 @@ from typing import NamedTuple
 
 import torch
 
-from sosrl.envs.box_pushing.config import BoxPushingConfig
+from sosrl.envs.box_pushing.config import (
+    BoxPushingConfig,
+    CollisionTest,
+    GoalBearing,
+    GoalTest,
+    SensorObstacles,
+    check_variants,
+)
 from sosrl.envs.geometry import points_near_cells, sector_matrix, to_world
 from sosrl.envs.step import pushes_total
 
@@ -61,12 +68,23 @@ class BoxPushingParams:
     check_offsets: torch.Tensor | None = None
     """``[C, 2]``: box-frame offsets of the perimeter check points (see
     :func:`check_point_offsets`)."""
-    collision_test: str = "path"
-    goal_test: str = "outline"
-    sensor_obstacles: str = "extent"
+    collision_test: CollisionTest = "path"
+    goal_test: GoalTest = "outline"
+    sensor_obstacles: SensorObstacles = "extent"
     sensor_heading: float = 0.0
     """Radians from the box x-axis to the sensor's reference axis."""
-    goal_bearing: str = "box_to_goal"
+    goal_bearing: GoalBearing = "box_to_goal"
+
+    def __post_init__(self) -> None:
+        check_variants(
+            self,
+            {
+                "collision_test": CollisionTest,
+                "goal_test": GoalTest,
+                "sensor_obstacles": SensorObstacles,
+                "goal_bearing": GoalBearing,
+            },
+        )
 
     @classmethod
     def from_config(

@@ -13,7 +13,12 @@ from dataclasses import dataclass
 
 import torch
 
-from sosrl.envs.box_pushing.config import BoxPushingConfig
+from sosrl.envs.box_pushing.config import (
+    BoxPushingConfig,
+    GoalAndCollision,
+    RotationReward,
+    check_variants,
+)
 from sosrl.envs.box_pushing.dynamics import BoxPushingParams
 from sosrl.envs.box_pushing.observation import goal_angle, goal_distance
 from sosrl.envs.step import StepResult
@@ -43,10 +48,15 @@ class BoxPushingRewards:
     """w4 · R_goal."""
     max_steps: torch.Tensor
     """Steps at which an episode is truncated (long)."""
-    rotation_reward: str = "goal_angle"
+    rotation_reward: RotationReward = "goal_angle"
     """α of R_rot: ``goal_angle`` or ``heading`` (the same in every world)."""
-    goal_and_collision: str = "collision"
+    goal_and_collision: GoalAndCollision = "collision"
     """What a step that both collides and reaches the goal is (the same in every world)."""
+
+    def __post_init__(self) -> None:
+        check_variants(
+            self, {"rotation_reward": RotationReward, "goal_and_collision": GoalAndCollision}
+        )
 
     @classmethod
     def of(
