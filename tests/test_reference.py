@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,7 @@ from sosrl.studies.reference import (
 )
 from sosrl.trainers.episodes import EpisodeLog
 
-REFERENCE = "docs/data/authors_dqn_pytorch_n5_windows.csv"
+REFERENCE = Path(__file__).resolve().parent.parent / "docs/data/authors_dqn_pytorch_n5_windows.csv"
 
 
 def test_windows_are_the_whole_windows_of_a_budget():
