@@ -161,7 +161,7 @@ def ends(outcomes: np.ndarray, played: np.ndarray, last: int = LAST) -> dict[str
     return {"stuck": stuck, "converged": converged}
 
 
-def read_run(run_dir: Path, windows: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+def run_windows(run_dir: Path, windows: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
     """A run directory's (a training's or a study cell's) goal fraction ``[runs, W]`` in each
     of ``windows``, from its ``episodes.npz``, and how its runs ended: how many ran, were stuck
     or converged (:func:`ends`), their episodes, and the greedy score where it has one."""
@@ -205,7 +205,7 @@ def compare(
     with :func:`summarise`'s statistics and, for each run directory, ``within_range`` (its mean
     lies within the reference runs' min–max) and ``z`` (its mean minus the reference's, in
     SEMs of the difference); ``runs.csv`` (and ``.json``), how each run directory's runs ended
-    (:func:`read_run`); ``<label>_windows.csv``, each run directory's own window table; and
+    (:func:`run_windows`); ``<label>_windows.csv``, each run directory's own window table; and
     ``goal_windows.png``. Returns ``(window rows, run rows)``.
 
     A window is summarised over the runs that played all of it: with an env-step budget, the
@@ -225,7 +225,7 @@ def compare(
             labels,
             f"labels must differ from each other and from the reference's ({reference_label!r})",
         )
-    ours = [read_run(Path(d), windows) for d in run_dirs]  # every input read before writing
+    ours = [run_windows(Path(d), windows) for d in run_dirs]  # every input read before writing
     make_folder(out)
     ref_rows = summarise(ref, windows)
     rows = [{"source": reference_label, **r} for r in ref_rows]
@@ -259,24 +259,29 @@ def _zero_if_nan(x: float) -> float:
     return 0.0 if math.isnan(x) else x
 
 
+def _column(key: str, rows: Sequence[dict[str, Any]]) -> np.ndarray:
+    return np.array([r[key] for r in rows], dtype=float)
+
+
 def draw(rows: Sequence[dict[str, Any]], reference_label: str, labels: Sequence[str]):
     """The reference's median, interquartile range and range as bands, each run directory's
     mean ± SEM as a line, against the episode at each window's middle."""
     fig, ax = pyplot().subplots(figsize=(8, 5))
     ref = [r for r in rows if r["source"] == reference_label and r["runs"]]
     x = np.array([(r["window_start"] + r["window_end"]) / 2 for r in ref])
-    col = lambda key, rs: np.array([r[key] for r in rs], dtype=float)  # noqa: E731
     n = max(r["runs"] for r in ref)
     ax.fill_between(
-        x, col("min", ref), col("max", ref), color="0.85", label=f"{reference_label}: range"
+        x, _column("min", ref), _column("max", ref), color="0.85", label=f"{reference_label}: range"
     )
-    ax.fill_between(x, col("q25", ref), col("q75", ref), color="0.65", label="interquartile range")
-    ax.plot(x, col("median", ref), color="0.3", lw=1.5, label=f"median ({n} runs)")
-    ax.plot(x, col("mean", ref), color="k", lw=1, ls="--", label="mean")
+    ax.fill_between(
+        x, _column("q25", ref), _column("q75", ref), color="0.65", label="interquartile range"
+    )
+    ax.plot(x, _column("median", ref), color="0.3", lw=1.5, label=f"median ({n} runs)")
+    ax.plot(x, _column("mean", ref), color="k", lw=1, ls="--", label="mean")
     for label in labels:
         mine = [r for r in rows if r["source"] == label and r["runs"]]
         xs = np.array([(r["window_start"] + r["window_end"]) / 2 for r in mine])
-        mean, sem = col("mean", mine), np.nan_to_num(col("sem", mine))
+        mean, sem = _column("mean", mine), np.nan_to_num(_column("sem", mine))
         runs = max((r["runs"] for r in mine), default=0)
         (line,) = ax.plot(xs, mean, marker="o", ms=3, label=f"{label}: mean ± SEM ({runs} runs)")
         ax.fill_between(xs, mean - sem, mean + sem, color=line.get_color(), alpha=0.25)
