@@ -11,7 +11,8 @@ import io
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -144,6 +145,93 @@ class Canvas:
         frame = self.surface.copy()
         frame.blit(self.overlay, (0, 0))
         return np.ascontiguousarray(self.pg.surfarray.array3d(frame).transpose(1, 0, 2))
+
+
+def queued_agents(
+    canvas: Canvas,
+    centres: np.ndarray,
+    theta: float,
+    directions: Sequence[tuple[float, float]],
+    regions: Sequence[int],
+    radius: float,
+) -> None:
+    """Each agent as a disc just outside the region it pushes from: ``centres`` ``[6, 2]`` the
+    regions' world points, ``directions`` their inward push directions in the box frame, the box
+    at heading ``theta``; agents sharing a region queue up outward."""
+    c, s = math.cos(theta), math.sin(theta)
+    queue = [0] * len(centres)
+    for region in regions:
+        r = int(region)
+        dx, dy = directions[r]
+        out = np.array([-(c * dx - s * dy), -(s * dx + c * dy)])  # outward, world frame
+        x, y = centres[r] + out * radius * (1 + 2 * queue[r])
+        queue[r] += 1
+        canvas.disc(float(x), float(y), radius, AGENT)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """How a task draws its world, in the order a picture is composed: ``layout(canvas, cfg)``
+    (walls, obstacles, targets), then what lies under the box (a frame's sensor sectors, a
+    trace's outlines), then ``box(canvas, cfg, pose [3])`` and ``agents(canvas, cfg, pose [3],
+    regions)``, then the caption. ``cfg`` is the task's env config (``world_size``,
+    ``half_extents``)."""
+
+    layout: Callable[[Canvas, Any], None]
+    box: Callable[[Canvas, Any, torch.Tensor], None]
+    agents: Callable[[Canvas, Any, torch.Tensor, Sequence[int]], None]
+
+    def frame(
+        self,
+        cfg: Any,
+        pose: Any,
+        regions: Sequence[int],
+        under: Callable[[Canvas, torch.Tensor], None] | None,
+        scale: float,
+        caption: str | None,
+    ) -> np.ndarray:
+        """One world's state ``pose`` (x, y, θ) as ``uint8`` ``[H, W, 3]``; ``under(canvas,
+        pose)`` draws before the box."""
+        p = torch.as_tensor(pose, dtype=torch.float64).reshape(-1, 3)[0]
+
+        def beneath(canvas: Canvas) -> torch.Tensor:
+            if under is not None:
+                under(canvas, p)
+            return p
+
+        return self._compose(cfg, scale, caption, regions, beneath)
+
+    def trace(
+        self,
+        cfg: Any,
+        poses: Any,
+        regions: Sequence[int],
+        every: int,
+        scale: float,
+        caption: str | None,
+    ) -> np.ndarray:
+        """The box's outlines along ``poses`` ``[T, 3]`` (:meth:`Canvas.trace`), the last pose
+        drawn filled with the agents on it, as ``uint8`` ``[H, W, 3]``."""
+        return self._compose(
+            cfg, scale, caption, regions, lambda c: c.trace(poses, cfg.half_extents, every)
+        )
+
+    def _compose(
+        self,
+        cfg: Any,
+        scale: float,
+        caption: str | None,
+        regions: Sequence[int],
+        beneath: Callable[[Canvas], torch.Tensor],
+    ) -> np.ndarray:
+        canvas = Canvas(*cfg.world_size, scale=scale)
+        self.layout(canvas, cfg)
+        pose = beneath(canvas)  # draws what lies under the box; the pose it is drawn at
+        self.box(canvas, cfg, pose)
+        self.agents(canvas, cfg, pose, regions)
+        if caption:
+            canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
+        return canvas.array()
 
 
 def save_png(frame: np.ndarray, path: str | Path) -> Path:

@@ -143,20 +143,47 @@ def _same_record(held: Any, record: dict) -> bool:
     return {**held, "study": to_dict(study)} == record
 
 
-def check_local(study: StudyConfig, scale: str, overrides: list[str], out: Path) -> None:
+def check_local(cells: list[Cell]) -> None:
     """Refuse, before anything, a study to train in this process with a cell too large for
     this machine's memory or one filming its tests without a video writer."""
-    for cell in planned(study, scale, overrides, out)[1]:
+    for cell in cells:
         check_fits([cell.config])
         if cell.config.train.eval_video:
             require_video_writer("train.eval_video")
 
 
-def prepare(
-    study: StudyConfig, scale: str, overrides: list[str], out: Path
+def planned_here(
+    study: StudyConfig, scale: str, overrides: list[str], out: Path, local: bool
 ) -> tuple[Path, list[Cell]]:
-    """Plan the cells and create (or check) the study directory, before any training."""
+    """:func:`planned`, and for a study trained in this process (``local``) its cells checked
+    to fit (:func:`check_local`): the refusals a run and its estimate both make first."""
     study_dir, cells = planned(study, scale, overrides, out)
+    if local:
+        check_local(cells)
+    return study_dir, cells
+
+
+def trainings_to_do(
+    study_dir: Path,
+    cells: list[Cell],
+    pack: bool,
+    pack_max: int | None,
+    slots: int,
+    slot_bytes: int | None,
+) -> tuple[list[list[Cell]], list[list[Cell]], str | None]:
+    """The trainings :func:`plan_trainings` makes of ``cells``; those of them that hold a cell
+    not yet done, in its order (what a run trains and its estimate prices); and its note on
+    how they were split."""
+    units, split = plan_trainings(study_dir, cells, pack, pack_max, slots, slot_bytes)
+    todo = [u for u in units if any(cell_state(cell_dir(study_dir, c.id)) != "done" for c in u)]
+    return units, todo, split
+
+
+def prepare(
+    study: StudyConfig, scale: str, overrides: list[str], study_dir: Path, cells: list[Cell]
+) -> None:
+    """Create (or complete) the planned study directory and its cells' grid values, before
+    any training."""
     marker = study_dir / STUDY_RECORD
     if not marker.is_file():
         make_folder(study_dir)
@@ -166,7 +193,6 @@ def prepare(
         if not (home / CELL_VALUES).is_file():  # the grid values, for the report
             make_folder(home)
             write_text(home / CELL_VALUES, dump_yaml(cell.values))
-    return study_dir, cells
 
 
 def run_study(
@@ -192,19 +218,15 @@ def run_study(
     ``stale_after``: seconds without a heartbeat after which a cell's lease is taken over.
     """
     backend = backend or LocalBackend()
-    if backend.in_process:  # a cluster's workers are sized by their limits
-        check_local(study, scale, overrides, out)
-    study_dir, cells = prepare(study, scale, overrides, out)
+    local = backend.in_process  # a cluster's workers are sized by their limits
+    study_dir, cells = planned_here(study, scale, overrides, out, local)
+    prepare(study, scale, overrides, study_dir, cells)
     spec = study.at(scale)[2]
     backend.probe(study_dir)
-    slots = backend.slots
-    units, split = plan_trainings(study_dir, cells, pack, pack_max, slots, backend.slot_bytes)
-    local = backend.in_process
-    tasks = [
-        UnitTask(str(study_dir), tuple(u), spec, threads, stale_after, progress and local)
-        for u in units
-        if any(cell_state(cell_dir(study_dir, c.id)) != "done" for c in u)
-    ]
+    slots, slot_bytes = backend.slots, backend.slot_bytes
+    units, todo, split = trainings_to_do(study_dir, cells, pack, pack_max, slots, slot_bytes)
+    shown = progress and local
+    tasks = [UnitTask(str(study_dir), tuple(u), spec, threads, stale_after, shown) for u in todo]
     done_before = len(cells) - sum(len(t.cells) for t in tasks)
     bar = progress_bar(len(cells), "cells", "cell", enabled=progress, initial=done_before)
     _announce(bar, backend, cells, units, split, tasks, progress)

@@ -19,13 +19,14 @@ from sosrl.envs.box_pushing.config import BoxPushingConfig
 from sosrl.envs.box_pushing.dynamics import PUSH_DIRECTIONS, region_points
 from sosrl.envs.box_pushing.observation import sensor_axis
 from sosrl.envs.drawing import (
-    AGENT,
     BOX_EDGE,
     BOX_FILL,
     GOAL,
     OBSTACLE,
     WALL,
     Canvas,
+    Scene,
+    queued_agents,
 )
 from sosrl.envs.geometry import box_corners
 
@@ -62,15 +63,11 @@ def draw_agents(
     """Each agent as a disc just outside the region it pushes; agents sharing a region queue up."""
     p = _pose_tensor(pose)
     centres = region_points(p, cfg.half_extents)[0].numpy()  # [6, 2]
-    cos, sin = float(torch.cos(p[0, 2])), float(torch.sin(p[0, 2]))
-    queue = [0] * len(centres)
-    for region in regions:
-        dx, dy = PUSH_DIRECTIONS[int(region)]  # inward, box frame
-        out = np.array([-(cos * dx - sin * dy), -(sin * dx + cos * dy)])
-        k = queue[int(region)]
-        queue[int(region)] += 1
-        x, y = centres[int(region)] + out * AGENT_RADIUS * (1 + 2 * k)
-        canvas.disc(float(x), float(y), AGENT_RADIUS, AGENT)
+    queued_agents(canvas, centres, float(p[0, 2]), PUSH_DIRECTIONS, regions, AGENT_RADIUS)
+
+
+SCENE = Scene(layout=draw_layout, box=draw_box, agents=draw_agents)
+"""A box-pushing picture's layers, in the order they are drawn."""
 
 
 def render_frame(
@@ -89,18 +86,14 @@ def render_frame(
         sensor_bits: the eight sector bits to light (the first 8 observation entries).
         caption: text drawn in the top-left corner.
     """
-    canvas = Canvas(*cfg.world_size, scale=scale)
-    draw_layout(canvas, cfg)
-    p = _pose_tensor(pose)[0]
-    if sensor_bits is not None:
-        bits = [float(b) for b in sensor_bits][:8]
-        axis = sensor_axis(float(p[2]), math.radians(cfg.sensor_heading))  # as observe() bins
-        canvas.sectors(float(p[0]), float(p[1]), axis, cfg.sensor_range, bits)
-    draw_box(canvas, cfg, p)
-    draw_agents(canvas, cfg, p, regions)
-    if caption:
-        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
-    return canvas.array()
+
+    def lit_sectors(canvas: Canvas, p: torch.Tensor) -> None:
+        if sensor_bits is not None:
+            bits = [float(b) for b in sensor_bits][:8]
+            axis = sensor_axis(float(p[2]), math.radians(cfg.sensor_heading))  # as observe() bins
+            canvas.sectors(float(p[0]), float(p[1]), axis, cfg.sensor_range, bits)
+
+    return SCENE.frame(cfg, pose, regions, lit_sectors, scale, caption)
 
 
 def render_trace(
@@ -116,11 +109,4 @@ def render_trace(
     Every ``every``-th pose is outlined (the first and last always), shading from light to dark;
     the centre's path is drawn as a line, the last pose filled with the agents on it.
     """
-    canvas = Canvas(*cfg.world_size, scale=scale)
-    draw_layout(canvas, cfg)
-    last = canvas.trace(poses, cfg.half_extents, every)
-    draw_box(canvas, cfg, last)
-    draw_agents(canvas, cfg, last, regions)
-    if caption:
-        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
-    return canvas.array()
+    return SCENE.trace(cfg, poses, regions, every, scale, caption)

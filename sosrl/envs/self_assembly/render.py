@@ -13,11 +13,10 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from sosrl.envs.drawing import AGENT, BOX_EDGE, BOX_FILL, Canvas
+from sosrl.envs.drawing import BOX_EDGE, BOX_FILL, Canvas, Scene, queued_agents
 from sosrl.envs.geometry import box_corners, to_world
 from sosrl.envs.self_assembly.config import SelfAssemblyConfig
 from sosrl.envs.self_assembly.dynamics import PUSH_DIRECTIONS, REGION_CENTRES
-from sosrl.envs.step import N_ACTIONS
 
 TARGET_FILL = (120, 140, 170)
 TARGET_EDGE = (40, 60, 90)
@@ -46,15 +45,11 @@ def _agents(canvas: Canvas, cfg: SelfAssemblyConfig, pose: torch.Tensor, regions
     a, b = cfg.half_extents
     local = torch.tensor([(ux * a, uy * b) for ux, uy in REGION_CENTRES], dtype=torch.float64)
     centres = to_world(local, pose[None])[0].numpy()
-    c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
-    queue = [0] * N_ACTIONS
-    for region in regions:
-        r = int(region)
-        dx, dy = PUSH_DIRECTIONS[r]
-        out = np.array([-(c * dx - s * dy), -(s * dx + c * dy)])
-        x, y = centres[r] + out * AGENT_RADIUS * (1 + 2 * queue[r])
-        queue[r] += 1
-        canvas.disc(float(x), float(y), AGENT_RADIUS, AGENT)
+    queued_agents(canvas, centres, float(pose[2]), PUSH_DIRECTIONS, regions, AGENT_RADIUS)
+
+
+SCENE = Scene(layout=_layout, box=_box, agents=_agents)
+"""A self-assembly picture's layers, in the order they are drawn."""
 
 
 def _sectors(canvas: Canvas, pose: torch.Tensor, radius: float, values: Sequence[float]) -> None:
@@ -78,16 +73,12 @@ def render_frame(
     caption: str | None = None,
 ) -> np.ndarray:
     """One world's state as an RGB frame; ``sectors`` are the 24 observation values."""
-    canvas = Canvas(*cfg.world_size, scale=scale)
-    _layout(canvas, cfg)
-    p = _pose(pose)[0]
-    if sectors is not None:
-        _sectors(canvas, p, cfg.sensor_range, [float(v) for v in sectors][:24])
-    _box(canvas, cfg, p)
-    _agents(canvas, cfg, p, regions)
-    if caption:
-        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
-    return canvas.array()
+
+    def seen(canvas: Canvas, p: torch.Tensor) -> None:
+        if sectors is not None:
+            _sectors(canvas, p, cfg.sensor_range, [float(v) for v in sectors][:24])
+
+    return SCENE.frame(cfg, pose, regions, seen, scale, caption)
 
 
 def render_trace(
@@ -99,11 +90,4 @@ def render_trace(
     caption: str | None = None,
 ) -> np.ndarray:
     """Outlines of the moving box at ``poses`` ``[T, 3]``, light to dark, the last one filled."""
-    canvas = Canvas(*cfg.world_size, scale=scale)
-    _layout(canvas, cfg)
-    last = canvas.trace(poses, cfg.half_extents, every)
-    _box(canvas, cfg, last)
-    _agents(canvas, cfg, last, regions)
-    if caption:
-        canvas.text(caption, 8.0, cfg.world_size[1] - 8.0)
-    return canvas.array()
+    return SCENE.trace(cfg, poses, regions, every, scale, caption)

@@ -12,9 +12,8 @@ from sosrl.studies.estimate.price import Pricer, StudyEstimate
 from sosrl.studies.estimate.schedule import Workers, end_of, peak_at_once, schedule
 from sosrl.studies.estimate.table import study_notes
 from sosrl.studies.layout import cell_dir, cell_state
-from sosrl.studies.runner import check_local, planned
+from sosrl.studies.runner import planned_here, trainings_to_do
 from sosrl.studies.status import study_status
-from sosrl.studies.units import plan_trainings
 
 
 def estimate_study(
@@ -36,13 +35,11 @@ def estimate_study(
     workers = workers or Workers()
     calibrator = calibrator or Calibrator()
     base = rss_bytes()
-    if workers.local:  # as run_study refuses them, before anything
-        check_local(study, scale, overrides, out)
-    study_dir, cells = planned(study, scale, overrides, out)
+    study_dir, cells = planned_here(study, scale, overrides, out, workers.local)  # as run_study
     spec = study.at(scale)[2]
-    units, _ = plan_trainings(study_dir, cells, pack, pack_max, workers.slots, workers.slot_bytes)
+    slots, slot_bytes = workers.slots, workers.slot_bytes
+    _, todo, _ = trainings_to_do(study_dir, cells, pack, pack_max, slots, slot_bytes)
     states = {c.id: cell_state(cell_dir(study_dir, c.id)) for c in cells}
-    todo = [u for u in units if any(states[c.id] != "done" for c in u)]
     done_steps = _steps_done(study_dir, cells)
     slowdown = 1.0
     if workers.cores:
