@@ -121,6 +121,7 @@ def test_bench_writes_json(tmp_path, capsys):
         "--json",
         str(path),
         "--breakdown",
+        "--schedule",
         "--assembly-runs",
         "1",
         "--study-runs",
@@ -169,8 +170,21 @@ def test_bench_writes_json(tmp_path, capsys):
     assert step["outside_update_ms"] == pytest.approx(
         sum(ms for name, ms in step["phases_ms"].items() if name != "update")
     )
+    # The authors' schedule at the summary's R: four rows, and its ms per env step beside the
+    # floor, the floor the acting floor plus an update floor every learn_every steps.
+    schedule = {r["name"]: r for r in rows if r["kind"] == "schedule"}
+    kinds = ("acting_floor", "acting", "update_floor", "schedule")
+    assert list(schedule) == [f"authors_{k}" for k in kinds]
+    assert all(r["runs"] == 2 and r["agents"] == 2 for r in schedule.values())
+    (mode,) = data["schedule"]
+    assert not mode["compiled"] and mode["learn_every"] == 5
+    assert mode["schedule_ms"] == schedule["authors_schedule"]["ms_per_step"]
+    assert mode["schedule_floor_ms"] == pytest.approx(
+        mode["acting_floor_ms"] + mode["update_floor_ms"] / 5, rel=1e-12
+    )
     out = capsys.readouterr().out
     assert "env-steps/s" in out and "run-steps/s" in out and "phase by phase" in out
+    assert "the authors' schedule" in out
     # The JSON records its command, and renders as the Markdown tables of the docs.
     assert data["meta"]["command"] == "sosrl " + " ".join(argv)
     assert main(["bench", "--tables", str(path)]) == 0
@@ -179,6 +193,8 @@ def test_bench_writes_json(tmp_path, capsys):
     assert "| box_pushing | 4 |" in tables and "| sosrl | box_pushing, 2 | 2 |" in tables
     assert "| 5 W_f cells packed | 5 |" in tables and "`packed_speedup` =" in tables
     assert "| update: " in tables
+    assert "The authors' schedule (box_pushing_authors) at R = 2:" in tables
+    assert "| **the schedule** (an update every 5 env steps) |" in tables
     (tmp_path / "bad.json").write_text("[1, 2]")
     assert main(["bench", "--tables", str(tmp_path / "bad.json")]) == 2
     assert "bad.json: not a sosrl bench JSON file" in capsys.readouterr().err

@@ -43,6 +43,8 @@ def markdown(payload: dict[str, Any]) -> str:
         parts.append(study_table(rows, payload))
     if payload.get("breakdown"):
         parts.append(breakdown_table(payload["breakdown"]))
+    if payload.get("schedule"):
+        parts.append(schedule_table(payload["schedule"], payload["results"]))
     return "\n\n".join(parts) + "\n"
 
 
@@ -147,6 +149,25 @@ def breakdown_table(steps: list[dict[str, Any]]) -> str:
     ):
         lines.append(f"| **{text}** | " + " | ".join(f"{b[key]:.2f}" for b in steps) + " |")
     return f"One step at R = {steps[0]['runs']}, phase by phase, in ms:\n\n" + "\n".join(lines)
+
+
+def schedule_table(modes: list[dict[str, Any]], rows: list[dict[str, Any]]) -> str:
+    """The authors' schedule (``--schedule``): ms per env step of acting and of the whole
+    schedule, each beside its floor, per mode (eager, compiled)."""
+    head = ["compiled" if m["compiled"] else "eager" for m in modes]
+    every = modes[0]["learn_every"]
+    runs = next(r["runs"] for r in rows if r["kind"] == "schedule")
+    lines = ["| ms per env step | " + " | ".join(head) + " |", "|---|" + "---:|" * len(modes)]
+    for text, key in (
+        ("acting (the trainer's step, no update)", "acting_ms"),
+        ("acting's floor (its arithmetic on plain tensors)", "acting_floor_ms"),
+        ("one update's floor (per update)", "update_floor_ms"),
+        (f"**the schedule** (an update every {every} env steps)", "schedule_ms"),
+        (f"the schedule's floor (acting's + update's / {every})", "schedule_floor_ms"),
+    ):
+        lines.append(f"| {text} | " + " | ".join(f"{m[key]:.2f}" for m in modes) + " |")
+    title = f"The authors' schedule (box_pushing_authors) at R = {runs}:"
+    return title + "\n\n" + "\n".join(lines)
 
 
 def _int(x: float) -> str:

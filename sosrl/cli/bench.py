@@ -17,6 +17,12 @@ milliseconds of each phase of a step beside the floor's (:mod:`sosrl.bench.break
 ``--learners iql,vdn,qmix,shared`` adds the trainer of each ``train.learner`` at that R (and,
 with ``--compile``, compiled), each timed in turns with a floor of its own: rows
 ``sosrl_<learner>`` and ``floor_<learner>`` (:func:`sosrl.bench.training.row_name`).
+``--schedule`` adds the authors' schedule (``box_pushing_authors``: an update every 5th env
+step) at that R: acting alone and the whole schedule, each beside its floor
+(:mod:`sosrl.bench.schedule`), and ``schedule``: their milliseconds per env step.
+``--against DIR`` (with ``--schedule``) times that schedule's trainer of another sosrl source
+tree in turns with this one's, each in a process of its own (:mod:`sosrl.bench.against`),
+compiled with ``--compile``: ``against``, the two trees' milliseconds per env step.
 """
 
 from __future__ import annotations
@@ -32,9 +38,18 @@ from pathlib import Path
 import torch
 
 from sosrl.bench import ENV_BENCHES
+from sosrl.bench.against import check_tree, time_trees
 from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.packing import bench_packing
+from sosrl.bench.schedule import (
+    PRESET,
+    SCHEDULE_ROWS,
+    bench_schedule,
+    learn_every,
+    schedule_floor_ms,
+    schedule_row,
+)
 from sosrl.bench.tables import markdown
 from sosrl.bench.training import (
     LEARNERS,
@@ -87,6 +102,20 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         help="also time the trainer of each of these train.learner values (comma-separated, of "
         f"{','.join(LEARNERS)}) at R = 100 (or the largest R given), each in turns with the "
         "floor, compiled too with --compile (default: none)",
+    )
+    p.add_argument(
+        "--schedule",
+        action="store_true",
+        help="also time the authors' schedule (box_pushing_authors, an update every 5th env "
+        "step) at R = 100 (or the largest R given): acting alone and the whole schedule, each "
+        "beside its floor, compiled too with --compile",
+    )
+    p.add_argument(
+        "--against",
+        metavar="DIR",
+        help="with --schedule: also time that schedule's trainer of another sosrl source tree "
+        "(e.g. a worktree of an older commit) in turns with this one's, each in a process of "
+        "its own, compiled with --compile",
     )
     p.add_argument(
         "--compile",
@@ -166,6 +195,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--threads", args.threads, "must be an integer >= 1")
     if args.breakdown and args.only == "env":
         raise ConfigError("--breakdown", "--only env", "times a trainer step: drop --only env")
+    if args.schedule and args.only == "env":
+        raise ConfigError("--schedule", "--only env", "times the trainer: drop --only env")
+    if args.against is not None and not args.schedule:
+        raise ConfigError("--against", args.against, "times the authors' schedule: add --schedule")
+    if args.against is not None:  # before any timing
+        check_tree(Path(args.against))
     if args.agents < 1:
         raise ConfigError("--agents", args.agents, "must be an integer >= 1")
     learners = _learners(args.learners) if args.learners else []
@@ -313,7 +348,70 @@ def _train_part(
         steps = [bench_breakdown(at, n, dev, min_time, compile=c) for c in modes]
         _print_breakdown(steps)
         summary["breakdown"] = [b.to_json() for b in steps]
+    if args.schedule:
+        schedule_rows, summary["schedule"] = _schedule_part(at, args, min_time)
+        rows += schedule_rows
+    if args.against is not None:
+        summary["against"] = _against_part(at, args, min_time)
     return rows, summary
+
+
+def _against_part(runs: int, args: argparse.Namespace, min_time: float) -> dict[str, object]:
+    """The authors' schedule's trainer of ``--against``'s tree and of this one, in turns."""
+    here = Path(__file__).resolve().parents[2]
+    trees = {"this": here, "against": check_tree(Path(args.against))}
+    ms = time_trees(trees, PRESET, runs, args.agents, args.compile, min_time, args.threads)
+    mode = "compiled" if args.compile else "eager"
+    print(f"\nthe authors' schedule's trainer, R = {runs}, {mode}, in turns: ms/env step")
+    for name, tree in trees.items():
+        print(f"  {name:<10}{ms[name]:>10.2f}  {tree}")
+    speedup = ms["against"] / ms["this"]
+    print(f"  this tree is {speedup:.2f}x as fast")
+    return {
+        "compiled": args.compile,
+        "runs": runs,
+        "this": str(here),
+        "against": str(trees["against"]),
+        "this_ms": ms["this"],
+        "against_ms": ms["against"],
+        "speedup": speedup,
+    }
+
+
+def _schedule_part(
+    runs: int, args: argparse.Namespace, min_time: float
+) -> tuple[list[dict], list[dict]]:
+    """The authors' schedule at R = ``runs`` (:mod:`sosrl.bench.schedule`): its rows, and per
+    mode the milliseconds per env step of acting and of the schedule beside their floors."""
+    every = learn_every()
+    timed = bench_schedule(runs, args.agents, args.device, min_time, compile=args.compile)
+    print(f"\nthe authors' schedule (an update every {every} env steps), R = {runs}, ms/env step")
+    modes = (False, True) if args.compile else (False,)
+    labels = ["compiled" if c else "eager" for c in modes]
+    print(f"{'':<30}" + "".join(f"{label:>12}" for label in labels))
+    ms = {kind: [timed[schedule_row(kind, c)].ms_per_step for c in modes] for kind in SCHEDULE_ROWS}
+    floors = [schedule_floor_ms(timed, every, c) for c in modes]
+    for text, values in (
+        ("acting", ms["acting"]),
+        ("  its floor", ms["acting_floor"]),
+        ("an update (per update)", ms["update_floor"]),
+        ("the schedule", ms["schedule"]),
+        (f"  its floor (acting + update/{every})", floors),
+    ):
+        print(f"{text:<30}" + "".join(f"{v:>12.2f}" for v in values))
+    summary = [
+        {
+            "compiled": c,
+            "learn_every": every,
+            "acting_ms": ms["acting"][i],
+            "acting_floor_ms": ms["acting_floor"][i],
+            "update_floor_ms": ms["update_floor"][i],
+            "schedule_ms": ms["schedule"][i],
+            "schedule_floor_ms": floors[i],
+        }
+        for i, c in enumerate(modes)
+    ]
+    return [r.to_json() for r in timed.values()], summary
 
 
 def _learners_part(
