@@ -121,3 +121,32 @@ def test_distance_input_is_appended():
     obs = observe(params64(cfg), pose(130, 240, 90), cfg.sensor_range, True)
     assert obs.shape == (1, 10)
     assert obs[0, 9].item() == pytest.approx(390 / math.hypot(600, 480))
+
+
+@pytest.mark.parametrize("preset", ["box_pushing_authors", "box_pushing_authors_large"])
+def test_the_gridded_point_sensor_lights_what_testing_every_point_lights(preset):
+    """Each box tests only the points near its grid cell: the same sectors as against all of
+    them, for poses anywhere in the world and beyond its edges."""
+    import dataclasses
+
+    from sosrl.envs.box_pushing.dynamics import BoxPushingParams
+    from sosrl.experiment import load_config
+
+    cfg = load_config(preset).env
+    params = BoxPushingParams.from_config(cfg, "cpu", torch.float32)
+    assert params.sensed_grid is not None
+    assert params.sensed_grid[0].shape[1] < params.sensed_points.shape[0] / 2  # lists are short
+    g = torch.Generator().manual_seed(0)
+    e, (w, h) = 5000, cfg.world_size
+    pose = torch.stack(
+        [
+            torch.rand(e, generator=g) * (w + 200) - 100,
+            torch.rand(e, generator=g) * (h + 200) - 100,
+            (torch.rand(e, generator=g) - 0.5) * 2 * math.pi,
+        ],
+        -1,
+    )
+    every_point = dataclasses.replace(params, sensed_grid=None)
+    gridded = sensor(params, pose, cfg.sensor_range)
+    assert torch.equal(gridded, sensor(every_point, pose, cfg.sensor_range))
+    assert 0.1 < gridded.mean() < 0.9  # walls seen and not seen, both

@@ -257,13 +257,48 @@ def point_sectors(
     """
     dx = points[:, 0, None] - x  # [P, E]
     dy = points[:, 1, None] - y
+    return _binned(dx.T, dy.T, cos[:, None], sin[:, None], n_sectors, radius)
+
+
+def point_sectors_near(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    lists: torch.Tensor,
+    grid: tuple[float, float, float, int, int],
+    n_sectors: int,
+    radius: float,
+) -> torch.Tensor:
+    """:func:`point_sectors` of the points gridded by :func:`points_near_cells` (with
+    ``tolerance = radius``): each box's centre tests only the list of its grid cell ``[K, 2]``,
+    which holds every point within ``radius`` of it (the others, and the padding, are out of
+    range, so they light nothing). The same sectors, computed point by point alike."""
+    x0, y0, cell, nx, ny = grid
+    i = ((x - x0) / cell).floor().clamp(0, nx - 1).long()
+    j = ((y - y0) / cell).floor().clamp(0, ny - 1).long()
+    near = lists[i * ny + j]  # [E, K, 2]
+    dx, dy = near[..., 0] - x[:, None], near[..., 1] - y[:, None]
+    return _binned(dx, dy, cos[:, None], sin[:, None], n_sectors, radius)
+
+
+def _binned(
+    dx: torch.Tensor,
+    dy: torch.Tensor,
+    cos: torch.Tensor,
+    sin: torch.Tensor,
+    n_sectors: int,
+    radius: float,
+) -> torch.Tensor:
+    """``[E, S]``: the sectors lit by points at offsets ``(dx, dy)`` ``[E, P]`` from each box
+    centre, the sensor's axis at ``(cos, sin)`` ``[E, 1]`` (see :func:`point_sectors`)."""
     vx = cos * dx + sin * dy
     vy = cos * dy - sin * dx
     angle = torch.remainder(atan2(vy, vx), TWO_PI)
     index = (angle * (n_sectors / TWO_PI)).floor().clamp(0, n_sectors - 1).long()
-    seen = (dx * dx + dy * dy < radius**2).to(x.dtype)  # [P, E]
-    hits = x.new_zeros(x.shape[0], n_sectors)
-    return hits.scatter_reduce_(1, index.T, seen.T, reduce="amax")
+    seen = (dx * dx + dy * dy < radius**2).to(dx.dtype)  # [E, P]
+    hits = dx.new_zeros(dx.shape[0], n_sectors)
+    return hits.scatter_reduce_(1, index, seen, reduce="amax")
 
 
 FAR = 1e9

@@ -245,6 +245,42 @@ class WorldsEnv(EnvBase):
         false = torch.zeros_like(done)
         return tensordict.update(self._output(outcome, false, false, None))
 
+    _world_configs: list[Any]
+    """Each world's config (``per_world``, or the env's config for every world)."""
+    _build_options: dict[str, Any]
+    """The constructor's keywords (besides sizes, configs, device and dtype) a copy is built
+    with."""
+
+    @property
+    def selectable(self) -> bool:
+        """Whether :meth:`select_worlds` copies worlds exactly (every back-end but pymunk)."""
+        return True
+
+    def select_worlds(self, worlds: torch.Tensor) -> WorldsEnv:
+        """A new env of this env's worlds ``worlds`` (``[K]`` indices, in that order), each in
+        the state it is in now, with its own config, seed and count of resets.
+
+        Every step of the pure functions is elementwise over worlds, so each world of the copy
+        goes on exactly as it would have here: how a test stops stepping the worlds whose
+        episode has ended (:func:`~sosrl.rollouts.episode.play`). Only where
+        :attr:`selectable`.
+        """
+        if not self.selectable:
+            raise ValueError(f"the worlds of {type(self).__name__} cannot be copied exactly")
+        index = torch.as_tensor(worlds, dtype=torch.long).reshape(-1).cpu()
+        configs = [self._world_configs[i] for i in index.tolist()]
+        copy = type(self)(
+            len(configs),
+            self.n_agents,
+            self.config,
+            device=self.device,
+            dtype=self.dtype,
+            per_world=configs,
+            **self._build_options,
+        )
+        copy.load_checkpoint_state(_rows(self.checkpoint_state(), index.to(self.device)))
+        return copy
+
     def checkpoint_state(self) -> dict:
         """The worlds' state, their seeds and reset counts, as plain tensors (for training
         checkpoints)."""
@@ -258,6 +294,10 @@ class WorldsEnv(EnvBase):
         match this env."""
         self.set_world_seeds(state["world_seeds"])
         for name in self._state_names:
+            if name == "resets" and name not in state:
+                # A self-assembly checkpoint of sosrl 0.3 or earlier, which kept no counts:
+                # its worlds resume drawing their start regions from count 0, as they did.
+                continue
             current = getattr(self, f"_{name}")
             if state[name].shape != current.shape:
                 raise ValueError(
@@ -266,3 +306,10 @@ class WorldsEnv(EnvBase):
                 )
             setattr(self, f"_{name}", state[name].to(current.device, current.dtype))
         self._components = {k: v.to(self.device) for k, v in state["components"].items()}
+
+
+def _rows(state: Any, index: torch.Tensor) -> Any:
+    """Every tensor of a (nested) :meth:`WorldsEnv.checkpoint_state` at the worlds ``index``."""
+    if isinstance(state, dict):
+        return {k: _rows(v, index) for k, v in state.items()}
+    return state[index.to(state.device)]

@@ -32,6 +32,10 @@ TF1_BIAS = 0.1
 (SPEC §1: the value of the authors' TensorFlow 1 implementation)."""
 
 
+Head = tuple[torch.Tensor, torch.Tensor]
+"""A dueling head folded into one Q layer: its bias ``[K, 1, A]`` and weight ``[K, H, A]``."""
+
+
 def dueling_fold(out: torch.Tensor) -> torch.Tensor:
     """``[..., 1 + A]`` rows ``(V, A_1..A_A)`` → ``[..., A]``: ``Q_i = V + A_i − mean(A)``.
 
@@ -250,28 +254,35 @@ class BatchedDuelingQNet(nn.Module):
         """What the first layer reads: ``F + M`` (observation and agent index)."""
         return self.in_features + self.agent_ids
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        """Q-values ``[..., R, N, A]`` of observations ``[..., R, N, F]``."""
+    def forward(self, observation: torch.Tensor, head: Head | None = None) -> torch.Tensor:
+        """Q-values ``[..., R, N, A]`` of observations ``[..., R, N, F]``.
+
+        ``head``: the last layer already folded (:meth:`folded_head`), for a caller whose
+        weights do not change between its calls (a test's episodes): the fold, a pass over
+        every network's last layer, is then made once, with the same values."""
         r, n, f = self.n_runs, self.n_agents, self.in_features
         if observation.shape[-3:] != (r, n, f):
             raise ValueError(
                 f"expected observations [..., {r}, {n}, {f}] (runs, agents, features), "
                 f"got {tuple(observation.shape)}"
             )
-        return self.q_values(with_agent_ids(observation, self.agent_ids))
+        return self.q_values(with_agent_ids(observation, self.agent_ids), head)
 
-    def q_values(self, inputs: torch.Tensor) -> torch.Tensor:
+    def q_values(self, inputs: torch.Tensor, head: Head | None = None) -> torch.Tensor:
         """Q-values ``[..., R, N, A]`` of first-layer inputs ``[..., R, N, F + M]``: the
-        forward pass once agent indices (if any) are appended."""
+        forward pass once agent indices (if any) are appended (``head``: see
+        :meth:`forward`)."""
         r, n, f = self.n_runs, self.n_agents, self.input_width
         lead = inputs.shape[:-3]
         # Networks first: [R, N, ..., F] -> [R·N, B, F]. When the caller's data is laid out
         # network-major (as the trainer's replay samples are), this is a view, not a copy.
         x = inputs.movedim((-3, -2), (0, 1)).reshape(r * n, -1, f)
+        if head is not None and self._builds_graph(inputs):
+            raise ValueError("a folded head is for calls that build no autograd graph")
         if x.shape[1] > 1 and not self._builds_graph(inputs):
-            q = self._features_major(x.transpose(1, 2)).transpose(1, 2)
+            q = self._features_major(x.transpose(1, 2), head).transpose(1, 2)
         else:
-            q = self._rows_major(x)
+            q = self._rows_major(x, head)
         return q.reshape(r, n, *lead, self.n_actions).movedim((0, 1), (-3, -2))
 
     def _builds_graph(self, observation: torch.Tensor) -> bool:
@@ -279,13 +290,13 @@ class BatchedDuelingQNet(nn.Module):
             observation.requires_grad or self.weights[0].requires_grad
         )
 
-    def _rows_major(self, x: torch.Tensor) -> torch.Tensor:
+    def _rows_major(self, x: torch.Tensor, head: Head | None = None) -> torch.Tensor:
         """``[R·N, B, F]`` → ``[R·N, B, A]``: activations with one row per sample."""
         x = _hidden_layers(x, self.weights, self.biases)
-        bias, weight = self._dueling_head()
+        bias, weight = head or self._dueling_head()
         return stacked_affine(bias, x, weight)
 
-    def _features_major(self, x: torch.Tensor) -> torch.Tensor:
+    def _features_major(self, x: torch.Tensor, head: Head | None = None) -> torch.Tensor:
         """``[R·N, F, B]`` → ``[R·N, A, B]``: the same products, transposed (``Wᵀ x``).
 
         Used for mini-batches where no autograd graph is built (the target values): on a CPU
@@ -297,8 +308,14 @@ class BatchedDuelingQNet(nn.Module):
         for i in range(len(self.weights) - 1):
             w, b = self.weights[i], self.biases[i]
             x = _relu(stacked_affine(b.transpose(1, 2), w.transpose(1, 2), x))
-        bias, weight = self._dueling_head()
+        bias, weight = head or self._dueling_head()
         return stacked_affine(bias.transpose(1, 2), weight.transpose(1, 2), x)
+
+    def folded_head(self) -> Head:
+        """The last layer folded (``(bias [R·N, 1, A], weight [R·N, H, A])``, no graph), for
+        :meth:`forward`'s ``head``: valid while the weights do not change."""
+        with torch.no_grad():
+            return self._dueling_head()
 
     def _dueling_head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """The last layer folded into one Q layer: ``Q = V + A − mean(A)`` is linear in the

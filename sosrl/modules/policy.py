@@ -18,7 +18,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 
-from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing, Init
+from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing, Head, Init
 from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.streams import run_seeds
 
@@ -147,7 +147,10 @@ def exploring_policy(actor: QValueActor, explore: EGreedyModule) -> TensorDictSe
     return TensorDictSequential(actor, explore)
 
 
-def greedy_actions(net: BatchedDuelingQNet, observation: torch.Tensor) -> torch.Tensor:
-    """Greedy actions ``[..., R, N]`` (long) of observations ``[..., R, N, F]``."""
+def greedy_actions(
+    net: BatchedDuelingQNet, observation: torch.Tensor, head: Head | None = None
+) -> torch.Tensor:
+    """Greedy actions ``[..., R, N]`` (long) of observations ``[..., R, N, F]`` (``head``: the
+    networks' folded last layer, :meth:`~sosrl.modules.dueling.BatchedDuelingQNet.folded_head`)."""
     with torch.no_grad():
-        return net(observation).argmax(dim=-1)
+        return net(observation, head).argmax(dim=-1)

@@ -40,14 +40,31 @@ class EpisodeResult:
 
 
 def noisy_actions(
-    greedy: torch.Tensor, noise: float, n_actions: int, generator: torch.Generator
+    greedy: torch.Tensor,
+    noise: float,
+    n_actions: int,
+    generator: torch.Generator,
+    rows: torch.Tensor | None = None,
+    worlds: int | None = None,
 ) -> torch.Tensor:
     """Each entry of ``greedy`` replaced, with probability ``noise``, by a uniform random action
     (which may equal the greedy one). Draws on the CPU generator, so results do not depend on
-    the device."""
-    flip = torch.rand(greedy.shape, generator=generator) < noise
-    random = torch.randint(n_actions, greedy.shape, generator=generator)
+    the device.
+
+    ``rows`` (``[K]``, with ``worlds``): ``greedy`` ``[K, ...]`` are those rows of a batch of
+    ``worlds`` rows; the draws are made for the whole batch and these rows taken, so that each
+    row gets what it would get in the whole batch (a test that stops stepping its finished
+    worlds draws as one that steps them all)."""
+    shape = greedy.shape if rows is None else (worlds, *greedy.shape[1:])
+    flip = torch.rand(shape, generator=generator) < noise
+    random = torch.randint(n_actions, shape, generator=generator)
+    if rows is not None:
+        flip, random = flip[rows], random[rows]
     return torch.where(flip.to(greedy.device), random.to(greedy.device), greedy)
+
+
+COMPACT_FROM = 64
+"""Worlds an env must hold for :func:`play` to copy its open worlds into a smaller one."""
 
 
 @torch.no_grad()
@@ -73,7 +90,12 @@ def play(
             reward terms and outcome under ``info``) after the reset (0, the reset's data) and
             after every step while some world's episode is open (a recorder draws there).
 
-    Worlds that finished keep being stepped but are no longer counted.
+    Once at most half of the worlds stepped are still in their episode, the open ones are
+    copied into an env of their own (:meth:`~sosrl.envs.worlds.WorldsEnv.select_worlds`, with
+    their networks) and the finished ones no longer stepped: every world's episode is the same
+    as if all were stepped to the end, noise included (its draws are made for all ``W``
+    worlds). Not with ``on_step`` (a recorder draws worlds of ``env``), an env of fewer than
+    :data:`COMPACT_FROM` worlds, or one whose worlds cannot be copied exactly (pymunk's).
     """
     w = env.batch_size[0]
     n = env.full_action_spec["agents", "action"].shape[-1]
@@ -88,35 +110,72 @@ def play(
     if noise > 0 and generator is None:
         raise ValueError("noise > 0 needs a generator")
     td = env.reset()
-    outcome = torch.zeros(w, dtype=torch.long)
-    returns, goal = torch.zeros(w), torch.zeros(w)
-    length = torch.zeros(w, dtype=torch.long)
-    open_ = torch.ones(w, dtype=torch.bool)
-    poses = [td.get(("info", "box_pose")).cpu()]
+    tally = _Tally.start(td.get(("info", "box_pose")).cpu())
     if on_step is not None:
         on_step(env, 0, td)
+    compacting = on_step is None and getattr(env, "selectable", False)
+    stepped = torch.arange(w)  # which of the W worlds each world of `env` is
+    head = net.folded_head()  # the networks do not change during a test: folded once
     for step in range(1, max_steps + 1):
-        action = greedy_actions(net, td.get(("agents", "observation")))
+        action = greedy_actions(net, td.get(("agents", "observation")), head)
         if noise > 0:
-            action = noisy_actions(action, noise, n_actions, generator)
+            action = noisy_actions(action, noise, n_actions, generator, stepped, w)
         td.set(("agents", "action"), action)
         nxt = env.step(td).get("next")
-        done = nxt.get("done")[:, 0].cpu()
-        reward = nxt.get(("agents", "reward"))[:, 0, 0].float().cpu()
-        returns += torch.where(open_, reward, 0.0)
-        length += open_.long()
-        ended = open_ & done
-        outcome[ended] = nxt.get(("info", "outcome")).cpu()[ended]
-        goal[ended] = nxt.get(("info", "reward_goal")).float().cpu()[ended]
-        pose = nxt.get(("info", "box_pose")).cpu()
-        poses.append(torch.where(open_[:, None], pose, poses[-1]))
-        open_ &= ~done
+        still = tally.add(stepped, nxt)
         if on_step is not None:
             on_step(env, step, nxt)
-        if not open_.any():
+        if not tally.open.any():
             break
         td = nxt
-    return EpisodeResult(outcome, returns, goal, length, torch.stack(poses, 1))
+        if compacting and len(stepped) >= COMPACT_FROM and 2 * int(still.sum()) <= len(stepped):
+            keep = still.nonzero().reshape(-1)  # the open worlds, as rows of `env`
+            env = env.select_worlds(keep)
+            net = net.select(keep[:, None] * n + torch.arange(n))
+            head, td, stepped = net.folded_head(), td[keep.to(td.device)], stepped[keep]
+    return tally.result()
+
+
+@dataclass
+class _Tally:
+    """What :func:`play` records of every world's first episode, ``[W]`` each (CPU)."""
+
+    outcome: torch.Tensor
+    returns: torch.Tensor
+    goal: torch.Tensor
+    length: torch.Tensor
+    open: torch.Tensor
+    poses: list[torch.Tensor]
+
+    @classmethod
+    def start(cls, pose: torch.Tensor) -> _Tally:
+        w = pose.shape[0]
+        zeros, counts = torch.zeros(w), torch.zeros(w, dtype=torch.long)
+        every = torch.ones(w, dtype=torch.bool)
+        return cls(counts, zeros, zeros.clone(), counts.clone(), every, [pose])
+
+    def add(self, stepped: torch.Tensor, nxt: TensorDictBase) -> torch.Tensor:
+        """Count the step ``nxt`` of the worlds ``stepped`` ``[K]`` (those whose episode
+        ended before are not counted); returns which of them are still open ``[K]``."""
+        done = nxt.get("done")[:, 0].cpu()
+        reward = nxt.get(("agents", "reward"))[:, 0, 0].float().cpu()
+        was_open = self.open[stepped]
+        self.returns[stepped] += torch.where(was_open, reward, 0.0)
+        self.length[stepped] += was_open.long()
+        ended = was_open & done
+        self.outcome[stepped[ended]] = nxt.get(("info", "outcome")).cpu()[ended]
+        self.goal[stepped[ended]] = nxt.get(("info", "reward_goal")).float().cpu()[ended]
+        pose = self.poses[-1].clone()  # a finished world's last pose, repeated
+        now = nxt.get(("info", "box_pose")).cpu()
+        pose[stepped] = torch.where(was_open[:, None], now, pose[stepped])
+        self.poses.append(pose)
+        still = was_open & ~done
+        self.open[stepped] = still
+        return still
+
+    def result(self) -> EpisodeResult:
+        poses = torch.stack(self.poses, 1)
+        return EpisodeResult(self.outcome, self.returns, self.goal, self.length, poses)
 
 
 def greedy_test(env: EnvBase, net: BatchedDuelingQNet, max_steps: int) -> EpisodeResult:

@@ -65,6 +65,13 @@ class BoxPushingParams:
     wall_grid: tuple[torch.Tensor, tuple[float, float, float, int, int]] | None = None
     """The wall points gridded for the check points' test
     (:func:`~sosrl.envs.geometry.points_near_cells`)."""
+    sensed_points: torch.Tensor | None = None
+    """``[P', 2]``: what the sensor sees as single points — the wall points, and with
+    ``sensor_obstacles: centre`` the obstacles' centres — or None where it sees none."""
+    sensed_grid: tuple[torch.Tensor, tuple[float, float, float, int, int], float] | None = None
+    """:attr:`sensed_points` gridded for the sensor's range (lists, grid, the range), so that
+    each box tests the points near its cell only
+    (:func:`~sosrl.envs.geometry.points_near_cells`)."""
     check_offsets: torch.Tensor | None = None
     """``[C, 2]``: box-frame offsets of the perimeter check points (see
     :func:`check_point_offsets`)."""
@@ -114,6 +121,14 @@ class BoxPushingParams:
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
         walls = t(cfg.wall_points).reshape(-1, 2) if cfg.walls == "points" else None
+        sensed = [walls] if walls is not None else []
+        if cfg.obstacles and cfg.sensor_obstacles == "centre":
+            sensed.append(t(cfg.obstacles).reshape(-1, 3)[:, :2])
+        points = torch.cat(sensed) if sensed else None
+        grid = None
+        if points is not None:  # cells of a tenth of the range: lists of about a third
+            lists, cells = points_near_cells(points, cfg.sensor_range, cfg.sensor_range / 10)
+            grid = (lists, cells, cfg.sensor_range)
         return cls(
             half_extents=cfg.half_extents,
             push_table=t(table),
@@ -129,6 +144,8 @@ class BoxPushingParams:
             wall_points=walls,
             wall_tolerance=cfg.wall_tolerance,
             wall_grid=None if walls is None else points_near_cells(walls, cfg.wall_tolerance, 10.0),
+            sensed_points=points,
+            sensed_grid=grid,
             check_offsets=t(check_point_offsets(cfg.half_extents, cfg.check_points)),
             collision_test=cfg.collision_test,
             goal_test=cfg.goal_test,

@@ -82,6 +82,7 @@ class BoxPushingEnv(WorldsEnv):
         self.config.validate()
         worlds = world_configs(self.config, num_envs, per_world)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self._world_configs, self._build_options = worlds, {"compile_step": compile_step}
         self.num_envs, self.n_agents, self.dtype = num_envs, n_agents, dtype
         self.params = BoxPushingParams.from_config(
             self.config, self.device, dtype, n_agents, worlds

@@ -16,6 +16,7 @@ from sosrl.envs.geometry import (
     atan2,
     disc_targets,
     point_sectors,
+    point_sectors_near,
     sector_hits,
     wall_targets,
 )
@@ -66,21 +67,21 @@ def sensor(params: BoxPushingParams, pose: torch.Tensor, radius: float) -> torch
     x, y = pose[:, 0], pose[:, 1]
     theta = sensor_axis(pose[:, 2], params.sensor_heading)
     cos, sin = torch.cos(theta), torch.sin(theta)
-    exact, points = [], []
+    exact = []
     if params.wall_points is None:
         exact.append(wall_targets(x, y, cos, sin, params.world_size, N_SECTORS, radius))
-    else:
-        points.append(params.wall_points)
-    if params.discs and params.sensor_obstacles == "centre":
-        points.append(params.disc_tensor[:, :2])
-    elif params.discs:
+    if params.discs and params.sensor_obstacles != "centre":
         exact.append(disc_targets(x, y, cos, sin, params.disc_tensor, N_SECTORS, radius))
     bits = None
     if exact:
         vx, vy, tau = (torch.cat(parts) for parts in zip(*exact, strict=True))
         bits = sector_hits(vx, vy, tau, params.sectors)
-    if points:
-        seen = point_sectors(x, y, cos, sin, torch.cat(points), N_SECTORS, radius)
+    if params.sensed_points is not None:
+        grid = params.sensed_grid
+        if grid is not None and grid[2] == radius:  # the points near each box's cell only
+            seen = point_sectors_near(x, y, cos, sin, grid[0], grid[1], N_SECTORS, radius)
+        else:
+            seen = point_sectors(x, y, cos, sin, params.sensed_points, N_SECTORS, radius)
         bits = seen if bits is None else torch.maximum(bits, seen)
     return bits
 

@@ -80,6 +80,8 @@ class SelfAssemblyEnv(WorldsEnv):
         self.config.validate()
         worlds = world_configs(self.config, num_envs, per_world)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self._world_configs = worlds
+        self._build_options = {"compile_step": compile_step, "backend": backend}
         self.num_envs, self.n_agents, self.dtype, self.backend = num_envs, n_agents, dtype, backend
         self.params = SelfAssemblyParams.from_config(self.config, self.device, dtype, n_agents)
         self.rewards = SelfAssemblyRewards.of(worlds, self.device, dtype)
@@ -107,7 +109,13 @@ class SelfAssemblyEnv(WorldsEnv):
             )
         self.set_seed(seed)
 
-    _state_names = ("pose", "velocity", "steps", "region", "obs")
+    @property
+    def selectable(self) -> bool:
+        # pymunk's space keeps more than a checkpoint's poses and velocities (its contacts'
+        # warm start): a copy of a world would not step exactly as the world itself.
+        return self._worlds is None
+
+    _state_names = ("pose", "velocity", "steps", "region", "obs", "resets")
     _extra_info = ("velocity",)
 
     def checkpoint_state(self) -> dict:
