@@ -10,7 +10,6 @@ from __future__ import annotations
 import pytest
 import torch
 
-import sosrl.rollouts.episode as episode
 from sosrl.envs.registry import make_env
 from sosrl.experiment import load_config
 from sosrl.modules.dueling import BatchedDuelingQNet
@@ -84,10 +83,10 @@ def test_dropping_finished_worlds_plays_the_same_episodes(preset, task, noise, m
         return select(self, rows)
 
     monkeypatch.setattr(type(one), "select_worlds", counted)
-    for compact_from in (episode.COMPACT_FROM, 10**9):  # compacting, and stepping every world
-        monkeypatch.setattr(episode, "COMPACT_FROM", compact_from)
+    for compact in (True, False):  # compacting, and stepping every world to the end
         gen = torch.Generator().manual_seed(5)
-        results.append(play(_env(preset, task, worlds, agents), net, 201, noise, gen))
+        env = _env(preset, task, worlds, agents)
+        results.append(play(env, net, 201, noise, gen, compact=compact))
         draws_after.append(torch.rand(3, generator=gen))
     assert copies and copies == sorted(copies, reverse=True)  # it compacted, halving or less
     compacted, whole = results

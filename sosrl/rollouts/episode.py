@@ -75,6 +75,7 @@ def play(
     noise: float = 0.0,
     generator: torch.Generator | None = None,
     on_step: Callable[[EnvBase, int, TensorDictBase], None] | None = None,
+    compact: bool = True,
 ) -> EpisodeResult:
     """Run ``net`` in every world of ``env`` until each world's first episode ends.
 
@@ -89,13 +90,15 @@ def play(
         on_step: called with the env, the step count and the step's data (``next``: its
             reward terms and outcome under ``info``) after the reset (0, the reset's data) and
             after every step while some world's episode is open (a recorder draws there).
+        compact: stop stepping the worlds whose episode has ended (below).
 
-    Once at most half of the worlds stepped are still in their episode, the open ones are
-    copied into an env of their own (:meth:`~sosrl.envs.worlds.WorldsEnv.select_worlds`, with
-    their networks) and the finished ones no longer stepped: every world's episode is the same
-    as if all were stepped to the end, noise included (its draws are made for all ``W``
-    worlds). Not with ``on_step`` (a recorder draws worlds of ``env``), an env of fewer than
-    :data:`COMPACT_FROM` worlds, or one whose worlds cannot be copied exactly (pymunk's).
+    With ``compact``, once at most half of the worlds stepped are still in their episode, the
+    open ones are copied into an env of their own
+    (:meth:`~sosrl.envs.worlds.WorldsEnv.select_worlds`, with their networks) and the finished
+    ones no longer stepped: every world's episode is the same as if all were stepped to the
+    end, noise included (its draws are made for all ``W`` worlds). Not with ``on_step`` (a
+    recorder draws worlds of ``env``), an env of fewer than :data:`COMPACT_FROM` worlds, or one
+    whose worlds cannot be copied exactly (pymunk's).
     """
     w = env.batch_size[0]
     n = env.full_action_spec["agents", "action"].shape[-1]
@@ -113,7 +116,7 @@ def play(
     tally = _Tally.start(td.get(("info", "box_pose")).cpu())
     if on_step is not None:
         on_step(env, 0, td)
-    compacting = on_step is None and getattr(env, "selectable", False)
+    compacting = compact and on_step is None and getattr(env, "selectable", False)
     stepped = torch.arange(w)  # which of the W worlds each world of `env` is
     head = net.folded_head()  # the networks do not change during a test: folded once
     for step in range(1, max_steps + 1):

@@ -33,7 +33,9 @@ have work left — and then each training is priced:
   the network sets split into batches as :func:`~sosrl.rollouts.transfer.transfer_test`
   splits them) — is priced at its step cap (a batch plays until its slowest episode ends) with
   a per-step time measured by :func:`~sosrl.rollouts.episode.play` on an env of the same worlds
-  and agents, plus the env's build and reset: an upper bound. So is the number of network
+  and agents, every world stepped (``compact=False``), plus the env's build and reset: an upper
+  bound, and a loose one where most episodes end early (a test's batch stops stepping the
+  worlds whose episode has ended once half have). So is the number of network
   sets, ``min(eval.sets, runs)`` (box-pushing tests only the runs that passed their greedy
   test).
 * **Memory.** A training's peak RSS is the process's RSS before any calibration, plus

@@ -214,7 +214,9 @@ class Calibrator:
         poses = torch.zeros(1, 3)
         while steps < TEST_STEPS and (plays == 0 or spent < TEST_SECONDS):
             t = time.perf_counter()
-            result = play(env, net, TEST_STEPS, noise, gen)
+            # Every world stepped to the end: the price of a step of the whole batch, which a
+            # test's batch pays at most (it stops stepping its finished worlds).
+            result = play(env, net, TEST_STEPS, noise, gen, compact=False)
             spent += time.perf_counter() - t
             plays += 1
             played = int(result.length.max())

@@ -28,8 +28,9 @@ def study_notes(est: StudyEstimate) -> list[str]:
     notes.append(
         "eval s: the greedy test ending the training and the study's tests (noise levels × "
         "team sizes × network sets × episodes, in transfer_test's batches), each batch counted "
-        "at its step cap with min(eval.sets, runs) sets: an upper bound (a batch ends with its "
-        "slowest episode; box-pushing tests only the runs that passed their greedy test)."
+        "at its step cap with min(eval.sets, runs) sets, every world stepped: an upper bound (a "
+        "batch ends with its slowest episode and stops stepping its finished worlds once half "
+        "have ended; box-pushing tests only the runs that passed their greedy test)."
     )
     notes += _memory_notes(est)
     if any(t.resumes_at for t in est.trainings):
