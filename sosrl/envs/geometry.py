@@ -331,12 +331,13 @@ def points_near_cells(
     gx = (lo_x[:, None] - pts[:, 0]).clamp_min(0) + (pts[:, 0] - lo_x[:, None] - cell).clamp_min(0)
     gy = (lo_y[:, None] - pts[:, 1]).clamp_min(0) + (pts[:, 1] - lo_y[:, None] - cell).clamp_min(0)
     near = (gx[:, None, :] ** 2 + gy[None, :, :] ** 2) <= (tolerance + 1e-6) ** 2
-    near = near.reshape(nx * ny, -1)
+    near = near.reshape(nx * ny, -1)  # [cells, P]
     longest = max(1, int(near.sum(-1).max()))
     lists = torch.full((nx * ny, longest, 2), FAR, dtype=points.dtype, device=points.device)
-    for c in near.any(-1).nonzero().flatten().tolist():
-        found = points[near[c]]
-        lists[c, : len(found)] = found
+    # Each cell's near points in the points' order, at slots 0, 1, ... of its list.
+    cells, which = near.nonzero(as_tuple=True)
+    slots = near.long().cumsum(-1)[cells, which] - 1
+    lists[cells, slots] = points[which]
     return lists, (x0, y0, cell, nx, ny)
 
 

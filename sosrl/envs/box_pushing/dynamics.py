@@ -9,6 +9,7 @@ that every elementwise operation and every reduction over substeps runs on conti
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -121,14 +122,18 @@ class BoxPushingParams:
         x, y, deg = cfg.box_start
         fractions = torch.arange(1, cfg.substeps + 1, dtype=dtype, device=device) / cfg.substeps
         walls = t(cfg.wall_points).reshape(-1, 2) if cfg.walls == "points" else None
-        sensed = [walls] if walls is not None else []
+        sensed = [tuple(p) for p in cfg.wall_points] if walls is not None else []
         if cfg.obstacles and cfg.sensor_obstacles == "centre":
-            sensed.append(t(cfg.obstacles).reshape(-1, 3)[:, :2])
-        points = torch.cat(sensed) if sensed else None
-        grid = None
+            sensed += [(x, y) for x, y, _ in cfg.obstacles]
+        points = t(sensed).reshape(-1, 2) if sensed else None
+        grid = wall_grid = None
+        where = (dtype, str(torch.device(device)))
         if points is not None:  # cells of a tenth of the range: lists of about a third
-            lists, cells = points_near_cells(points, cfg.sensor_range, cfg.sensor_range / 10)
-            grid = (lists, cells, cfg.sensor_range)
+            cells = gridded(tuple(sensed), cfg.sensor_range, cfg.sensor_range / 10, *where)
+            grid = (*cells, cfg.sensor_range)
+        if walls is not None:
+            points_of = tuple(tuple(p) for p in cfg.wall_points)
+            wall_grid = gridded(points_of, cfg.wall_tolerance, 10.0, *where)
         return cls(
             half_extents=cfg.half_extents,
             push_table=t(table),
@@ -143,7 +148,7 @@ class BoxPushingParams:
             friction=t(friction) if any(thresholds) else None,
             wall_points=walls,
             wall_tolerance=cfg.wall_tolerance,
-            wall_grid=None if walls is None else points_near_cells(walls, cfg.wall_tolerance, 10.0),
+            wall_grid=wall_grid,
             sensed_points=points,
             sensed_grid=grid,
             check_offsets=t(check_point_offsets(cfg.half_extents, cfg.check_points)),
@@ -153,6 +158,21 @@ class BoxPushingParams:
             sensor_heading=math.radians(cfg.sensor_heading),
             goal_bearing=cfg.goal_bearing,
         )
+
+
+@functools.lru_cache(maxsize=16)
+def gridded(
+    points: tuple[tuple[float, float], ...],
+    tolerance: float,
+    cell: float,
+    dtype: torch.dtype,
+    device: str,
+) -> tuple[torch.Tensor, tuple[float, float, float, int, int]]:
+    """:func:`~sosrl.envs.geometry.points_near_cells` of ``points``, computed once per layout:
+    every env of a layout (a test builds one per batch, and more as it drops finished worlds)
+    shares the same read-only lists."""
+    tensor = torch.tensor(points, dtype=dtype, device=device).reshape(-1, 2)
+    return points_near_cells(tensor, tolerance, cell)
 
 
 def check_point_offsets(
