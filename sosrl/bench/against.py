@@ -24,6 +24,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from sosrl.config import ConfigError
+
 CHILD = r"""
 import json, sys, time
 import torch
@@ -58,8 +60,6 @@ for line in sys.stdin:
 def check_tree(path: Path, field: str = "--against") -> Path:
     """``path`` as a sosrl source tree (a folder holding ``sosrl/__init__.py``), resolved; a
     clear error naming ``field`` otherwise."""
-    from sosrl.config import ConfigError
-
     if not (path / "sosrl" / "__init__.py").is_file():
         raise ConfigError(field, str(path), "is not a sosrl source tree (no sosrl/__init__.py)")
     return path.resolve()
