@@ -65,6 +65,27 @@ def check_tree(path: Path, field: str = "--against") -> Path:
     return path.resolve()
 
 
+def tree_commit(tree: Path) -> str | None:
+    """The commit a git checkout ``tree`` is at (short hash, ``+`` when it has uncommitted
+    changes), or None where it is not one."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+" if dirty else "")
+
+
 class Child:
     """One tree's trainer in a process of its own (see the module docstring)."""
 

@@ -45,6 +45,8 @@ def markdown(payload: dict[str, Any]) -> str:
         parts.append(breakdown_table(payload["breakdown"]))
     if payload.get("schedule"):
         parts.append(schedule_table(payload["schedule"], payload["results"]))
+    if payload.get("against"):
+        parts.append(against_table(payload["against"]))
     return "\n\n".join(parts) + "\n"
 
 
@@ -168,6 +170,27 @@ def schedule_table(modes: list[dict[str, Any]], rows: list[dict[str, Any]]) -> s
         lines.append(f"| {text} | " + " | ".join(f"{m[key]:.2f}" for m in modes) + " |")
     title = f"The authors' schedule (box_pushing_authors) at R = {runs}:"
     return title + "\n\n" + "\n".join(lines)
+
+
+def against_table(against: dict[str, Any]) -> str:
+    """The authors' schedule's trainer of two source trees timed in turns (``--against``)."""
+    mode = "compiled" if against["compiled"] else "eager"
+    lines = [
+        "| tree | ms per env step |",
+        "|---|---:|",
+        f"| this: `{against['this']}`{_at(against.get('this_commit'))} "
+        f"| {against['this_ms']:.2f} |",
+        f"| against: `{against['against']}`{_at(against.get('against_commit'))} "
+        f"| {against['against_ms']:.2f} |",
+    ]
+    runs = against["runs"]
+    title = f"The authors' schedule's trainer of two trees, R = {runs}, {mode}, in turns:"
+    ratio = f"This tree is {against['speedup']:.2f}× as fast."
+    return title + "\n\n" + "\n".join(lines) + "\n\n" + ratio
+
+
+def _at(commit: str | None) -> str:
+    return f" at {commit}" if commit else ""
 
 
 def _int(x: float) -> str:

@@ -38,7 +38,7 @@ from pathlib import Path
 import torch
 
 from sosrl.bench import ENV_BENCHES
-from sosrl.bench.against import check_tree, time_trees
+from sosrl.bench.against import check_tree, time_trees, tree_commit
 from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.packing import bench_packing
@@ -363,8 +363,9 @@ def _against_part(runs: int, args: argparse.Namespace, min_time: float) -> dict[
     ms = time_trees(trees, PRESET, runs, args.agents, args.compile, min_time, args.threads)
     mode = "compiled" if args.compile else "eager"
     print(f"\nthe authors' schedule's trainer, R = {runs}, {mode}, in turns: ms/env step")
+    commits = {name: tree_commit(tree) for name, tree in trees.items()}
     for name, tree in trees.items():
-        print(f"  {name:<10}{ms[name]:>10.2f}  {tree}")
+        print(f"  {name:<10}{ms[name]:>10.2f}  {tree} ({commits[name] or 'not a git checkout'})")
     speedup = ms["against"] / ms["this"]
     print(f"  this tree is {speedup:.2f}x as fast")
     return {
@@ -372,6 +373,8 @@ def _against_part(runs: int, args: argparse.Namespace, min_time: float) -> dict[
         "runs": runs,
         "this": str(here),
         "against": str(trees["against"]),
+        "this_commit": commits["this"],
+        "against_commit": commits["against"],
         "this_ms": ms["this"],
         "against_ms": ms["against"],
         "speedup": speedup,
