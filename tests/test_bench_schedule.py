@@ -89,3 +89,23 @@ def test_two_trees_are_timed_each_in_a_process_running_its_own_code(tmp_path):
         child.close()
     ms = time_trees({"a": here, "b": copy}, PRESET, 2, 2, False, min_time=0.1, rounds=2)
     assert set(ms) == {"a", "b"} and all(math.isfinite(v) and v > 0 for v in ms.values())
+
+
+def test_two_trees_timing_renders_with_each_trees_commit_and_their_ratio():
+    from sosrl.bench.tables import markdown
+
+    against = {
+        "compiled": True,
+        "runs": 100,
+        "this": "/a",
+        "against": "/b",
+        "this_commit": "abc1234",
+        "against_commit": None,
+        "this_ms": 2.0,
+        "against_ms": 8.0,
+        "speedup": 4.0,
+    }
+    text = markdown({"meta": {}, "results": [], "against": against})
+    assert "R = 100, compiled, in turns" in text
+    assert "| this: `/a` at abc1234 | 2.00 |" in text and "| against: `/b` | 8.00 |" in text
+    assert "This tree is 4.00× as fast." in text
