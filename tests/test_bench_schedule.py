@@ -67,6 +67,7 @@ def test_the_acting_floor_steps_its_worlds_and_writes_a_transition_row_a_step():
     assert torch.equal(nxt[2, :, 0], floor.obs) and torch.equal(obs[1:], nxt[:2])
 
 
+@pytest.mark.slow  # builds two trainers; the slow CLI test times the rows again
 def test_bench_schedule_gives_its_four_rows_per_mode_in_order():
     rows = bench_schedule(2, 2, min_time=0.02)
     assert list(rows) == [schedule_row(kind, False) for kind in SCHEDULE_ROWS]

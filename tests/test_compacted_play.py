@@ -71,7 +71,7 @@ def test_a_folded_head_gives_the_networks_own_q_values():
 @pytest.mark.parametrize("preset, task", TASKS)
 @pytest.mark.parametrize("noise", [0.0, 0.3])
 def test_dropping_finished_worlds_plays_the_same_episodes(preset, task, noise, monkeypatch):
-    worlds, agents = 160, 3
+    worlds, agents = 96, 3  # above COMPACT_FROM: the open half is copied once
     one = _env(preset, task, 1, 1)
     features = one.observation_spec["agents", "observation"].shape[-1]
     net = BatchedDuelingQNet(worlds, agents, features, (16,), 6)
@@ -88,7 +88,7 @@ def test_dropping_finished_worlds_plays_the_same_episodes(preset, task, noise, m
         env = _env(preset, task, worlds, agents)
         results.append(play(env, net, 201, noise, gen, compact=compact))
         draws_after.append(torch.rand(3, generator=gen))
-    assert copies and copies == sorted(copies, reverse=True)  # it compacted, halving or less
+    assert copies and all(2 * c <= worlds for c in copies)  # it copied at most half
     compacted, whole = results
     for field in ("outcome", "returns", "goal_reward", "length", "poses"):
         assert torch.equal(getattr(compacted, field), getattr(whole, field)), field
