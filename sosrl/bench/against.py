@@ -24,6 +24,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from sosrl.bench.schedule import PRESET
 from sosrl.config import ConfigError
 
 CHILD = r"""
@@ -68,20 +69,17 @@ def check_tree(path: Path, field: str = "--against") -> Path:
 def tree_commit(tree: Path) -> str | None:
     """The commit a git checkout ``tree`` is at (short hash, ``+`` when it has uncommitted
     changes), or None where it is not one."""
+
+    def git(*args: str) -> str:
+        run = subprocess.run(["git", "-C", str(tree), *args], capture_output=True, text=True)
+        if run.returncode:
+            raise OSError(run.stderr)
+        return run.stdout.strip()
+
     try:
-        head = subprocess.run(
-            ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
+        head = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except OSError:
         return None
     return head + ("+" if dirty else "")
 
@@ -153,3 +151,30 @@ def time_trees(
     finally:
         for child in children.values():
             child.close()
+
+
+def bench_trees(
+    trees: dict[str, Path], runs: int, agents: int, compile: bool, min_time: float, threads: int
+) -> dict[str, object]:
+    """Time :data:`~sosrl.bench.schedule.PRESET`'s trainer of ``trees`` (``"this"`` and
+    ``"against"``) in turns, print it, and return it with each tree's commit (``sosrl
+    bench``'s ``against``)."""
+    ms = time_trees(trees, PRESET, runs, agents, compile, min_time, threads)
+    mode = "compiled" if compile else "eager"
+    print(f"\nthe authors' schedule's trainer, R = {runs}, {mode}, in turns: ms/env step")
+    commits = {name: tree_commit(tree) for name, tree in trees.items()}
+    for name, tree in trees.items():
+        print(f"  {name:<10}{ms[name]:>10.2f}  {tree} ({commits[name] or 'not a git checkout'})")
+    speedup = ms["against"] / ms["this"]
+    print(f"  this tree is {speedup:.2f}x as fast")
+    return {
+        "compiled": compile,
+        "runs": runs,
+        "this": str(trees["this"]),
+        "against": str(trees["against"]),
+        "this_commit": commits["this"],
+        "against_commit": commits["against"],
+        "this_ms": ms["this"],
+        "against_ms": ms["against"],
+        "speedup": speedup,
+    }

@@ -206,3 +206,38 @@ def schedule_row(kind: str, compile: bool) -> str:
 
 SCHEDULE_ROWS: Sequence[str] = ("acting_floor", "acting", "update_floor", "schedule")
 """The kinds of row :func:`bench_schedule` times, in the order it lists them."""
+
+
+def print_schedule(
+    timed: dict[str, TrainBenchResult], runs: int, compile: bool
+) -> list[dict[str, float | bool | int]]:
+    """Print :func:`bench_schedule`'s rows as milliseconds per env step, acting and the
+    schedule each beside its floor, and return them per mode (``sosrl bench``'s
+    ``schedule``)."""
+    every = learn_every()
+    print(f"\nthe authors' schedule (an update every {every} env steps), R = {runs}, ms/env step")
+    modes = (False, True) if compile else (False,)
+    labels = ["compiled" if c else "eager" for c in modes]
+    print(f"{'':<30}" + "".join(f"{label:>12}" for label in labels))
+    ms = {kind: [timed[schedule_row(kind, c)].ms_per_step for c in modes] for kind in SCHEDULE_ROWS}
+    floors = [schedule_floor_ms(timed, every, c) for c in modes]
+    for text, values in (
+        ("acting", ms["acting"]),
+        ("  its floor", ms["acting_floor"]),
+        ("an update (per update)", ms["update_floor"]),
+        ("the schedule", ms["schedule"]),
+        (f"  its floor (acting + update/{every})", floors),
+    ):
+        print(f"{text:<30}" + "".join(f"{v:>12.2f}" for v in values))
+    return [
+        {
+            "compiled": c,
+            "learn_every": every,
+            "acting_ms": ms["acting"][i],
+            "acting_floor_ms": ms["acting_floor"][i],
+            "update_floor_ms": ms["update_floor"][i],
+            "schedule_ms": ms["schedule"][i],
+            "schedule_floor_ms": floors[i],
+        }
+        for i, c in enumerate(modes)
+    ]

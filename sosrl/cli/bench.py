@@ -38,18 +38,11 @@ from pathlib import Path
 import torch
 
 from sosrl.bench import ENV_BENCHES
-from sosrl.bench.against import check_tree, time_trees, tree_commit
+from sosrl.bench.against import bench_trees, check_tree
 from sosrl.bench.breakdown import PHASES, StepBreakdown, bench_breakdown
 from sosrl.bench.envs import COMPILABLE
 from sosrl.bench.packing import bench_packing
-from sosrl.bench.schedule import (
-    PRESET,
-    SCHEDULE_ROWS,
-    bench_schedule,
-    learn_every,
-    schedule_floor_ms,
-    schedule_row,
-)
+from sosrl.bench.schedule import bench_schedule, print_schedule
 from sosrl.bench.tables import markdown
 from sosrl.bench.training import (
     LEARNERS,
@@ -349,72 +342,15 @@ def _train_part(
         _print_breakdown(steps)
         summary["breakdown"] = [b.to_json() for b in steps]
     if args.schedule:
-        schedule_rows, summary["schedule"] = _schedule_part(at, args, min_time)
-        rows += schedule_rows
+        timed = bench_schedule(at, args.agents, args.device, min_time, compile=args.compile)
+        rows += [r.to_json() for r in timed.values()]
+        summary["schedule"] = print_schedule(timed, at, args.compile)
     if args.against is not None:
-        summary["against"] = _against_part(at, args, min_time)
+        here = Path(__file__).resolve().parents[2]  # this source tree
+        trees = {"this": here, "against": check_tree(Path(args.against))}
+        n, threads = args.agents, args.threads
+        summary["against"] = bench_trees(trees, at, n, args.compile, min_time, threads)
     return rows, summary
-
-
-def _against_part(runs: int, args: argparse.Namespace, min_time: float) -> dict[str, object]:
-    """The authors' schedule's trainer of ``--against``'s tree and of this one, in turns."""
-    here = Path(__file__).resolve().parents[2]
-    trees = {"this": here, "against": check_tree(Path(args.against))}
-    ms = time_trees(trees, PRESET, runs, args.agents, args.compile, min_time, args.threads)
-    mode = "compiled" if args.compile else "eager"
-    print(f"\nthe authors' schedule's trainer, R = {runs}, {mode}, in turns: ms/env step")
-    commits = {name: tree_commit(tree) for name, tree in trees.items()}
-    for name, tree in trees.items():
-        print(f"  {name:<10}{ms[name]:>10.2f}  {tree} ({commits[name] or 'not a git checkout'})")
-    speedup = ms["against"] / ms["this"]
-    print(f"  this tree is {speedup:.2f}x as fast")
-    return {
-        "compiled": args.compile,
-        "runs": runs,
-        "this": str(here),
-        "against": str(trees["against"]),
-        "this_commit": commits["this"],
-        "against_commit": commits["against"],
-        "this_ms": ms["this"],
-        "against_ms": ms["against"],
-        "speedup": speedup,
-    }
-
-
-def _schedule_part(
-    runs: int, args: argparse.Namespace, min_time: float
-) -> tuple[list[dict], list[dict]]:
-    """The authors' schedule at R = ``runs`` (:mod:`sosrl.bench.schedule`): its rows, and per
-    mode the milliseconds per env step of acting and of the schedule beside their floors."""
-    every = learn_every()
-    timed = bench_schedule(runs, args.agents, args.device, min_time, compile=args.compile)
-    print(f"\nthe authors' schedule (an update every {every} env steps), R = {runs}, ms/env step")
-    modes = (False, True) if args.compile else (False,)
-    labels = ["compiled" if c else "eager" for c in modes]
-    print(f"{'':<30}" + "".join(f"{label:>12}" for label in labels))
-    ms = {kind: [timed[schedule_row(kind, c)].ms_per_step for c in modes] for kind in SCHEDULE_ROWS}
-    floors = [schedule_floor_ms(timed, every, c) for c in modes]
-    for text, values in (
-        ("acting", ms["acting"]),
-        ("  its floor", ms["acting_floor"]),
-        ("an update (per update)", ms["update_floor"]),
-        ("the schedule", ms["schedule"]),
-        (f"  its floor (acting + update/{every})", floors),
-    ):
-        print(f"{text:<30}" + "".join(f"{v:>12.2f}" for v in values))
-    summary = [
-        {
-            "compiled": c,
-            "learn_every": every,
-            "acting_ms": ms["acting"][i],
-            "acting_floor_ms": ms["acting_floor"][i],
-            "update_floor_ms": ms["update_floor"][i],
-            "schedule_ms": ms["schedule"][i],
-            "schedule_floor_ms": floors[i],
-        }
-        for i, c in enumerate(modes)
-    ]
-    return [r.to_json() for r in timed.values()], summary
 
 
 def _learners_part(
