@@ -4,6 +4,7 @@ schedule, a known list schedule, and a prediction of the right size for a tiny s
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
 import time
 from pathlib import Path
 
@@ -13,26 +14,18 @@ from helpers import EASY_STUDY_LAYOUT
 
 import sosrl.cli.study
 import sosrl.studies.estimate as estimate
+from sosrl.bench.calibration import beside
 from sosrl.cli import main
 from sosrl.experiment import load_config
+from sosrl.studies.cluster import Workers, end_of, local_cluster, peak_at_once, schedule
 from sosrl.studies.config import load_study
-from sosrl.studies.estimate import (
-    Calibrator,
-    StudyEstimate,
-    Workers,
-    cell_steps,
-    compiled_speedup,
-    estimate_study,
-    local_cluster,
-    makespan,
-    peak_at_once,
-    schedule,
-    updates_in,
-)
+from sosrl.studies.estimate import Calibrator, StudyEstimate, estimate_study
+from sosrl.studies.estimate.calibrate import calibration_config
+from sosrl.studies.estimate.price import cell_steps
 from sosrl.studies.runner import planned
 from sosrl.studies.units import plan_trainings
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration
+from sosrl.trainers.loop import iteration, updates_between
 
 BUDGET = 400
 STUDY = {
@@ -115,9 +108,11 @@ def test_estimate_lists_every_training_as_the_run_plans_it(estimated, capsys):
 def test_the_predicted_steps_are_the_step_budget(estimated):
     est: StudyEstimate = estimated["estimate"]
     for t in est.trainings:
-        assert t.steps == t.steps_most == BUDGET
+        assert t.steps == BUDGET
         for cell in t.cells:
-            assert (cell.steps, cell.basis, cell.mark) == (BUDGET, "budget", "=")
+            assert (cell.steps, cell.steps_most, cell.basis, cell.mark) == (
+                BUDGET, BUDGET, "budget", "=",
+            )  # fmt: skip
         assert t.seconds_per_step > 0 and t.train_s > 0 and t.eval_s > 0
         assert t.peak_bytes > est.base_bytes
     assert est.wall_s == pytest.approx(sum(t.seconds for t in est.trainings))
@@ -135,22 +130,32 @@ def test_the_printed_table_names_every_cell_and_the_totals(estimated, capsys):
 
 
 def test_a_local_cluster_plans_for_its_workers_and_schedules_them(estimated, tmp_path):
-    """Two workers: packs sized for two slots, handed out in the plan's order; the calibrations
-    come from the cache of the estimate made before."""
+    """Two workers: packs sized for two slots, handed out in the plan's order, every time
+    multiplied by the side-by-side factor (fixed here; measured in the slow test below); the
+    calibrations come from the cache of the estimate made before."""
     calibrator: Calibrator = estimated["calibrator"]
     known = len(calibrator.trainings)
     study = load_study(str(estimated["source"]))
     out = estimated["root"] / "out"
     workers = local_cluster(2)
-    est = estimate_study(study, "quick", [], out, workers=workers, calibrator=calibrator)
+    calibrator.side = 1.5
+    try:
+        est = estimate_study(study, "quick", [], out, workers=workers, calibrator=calibrator)
+    finally:
+        calibrator.side = None
     study_dir, cells = planned(study, "quick", [], out)
     units, _ = plan_trainings(study_dir, cells, True, None, 2, workers.slot_bytes)
     assert [[e.id for e in t.cells] for t in est.trainings] == [[c.id for c in u] for u in units]
     assert len(calibrator.trainings) == known  # the same packs: nothing calibrated again
     durations = [t.seconds for t in est.trainings]
-    assert est.wall_s == pytest.approx(makespan(durations, 2, largest_first=False))
+    assert est.wall_s == pytest.approx(end_of(schedule(durations, 2)))
     assert est.wall_s < sum(durations)
-    assert {t.slot.worker for t in est.trainings} == {0, 1}
+    assert {slot.worker for slot in est.slots} == {0, 1}
+    assert est.side_by_side == 1.5
+    alone = {t.cells[0].id: t for t in estimated["estimate"].trainings}
+    for t in est.trainings:  # the same packs as alone, here: each time 1.5 × alone's
+        assert t.train_s == pytest.approx(1.5 * alone[t.cells[0].id].train_s)
+        assert t.eval_s == pytest.approx(1.5 * alone[t.cells[0].id].eval_s)
     assert not out.exists()
 
 
@@ -164,12 +169,12 @@ def test_schedule_hands_each_job_to_the_first_free_worker():
         (0, 5, 7),
     ]
     # Largest first is greedy, not optimal: {3, 3} | {2, 2, 2} would take 6.
-    assert makespan([2, 3, 2, 3, 2], 2) == 7
-    assert makespan([5, 1, 1, 1, 1, 1], 2) == 5
-    assert makespan([1, 1, 1, 1, 1, 5], 2, largest_first=False) == 7
-    assert makespan([4, 4, 4], 1) == 12
-    assert makespan([4, 4, 4], 5) == 4
-    assert makespan([], 3) == 0
+    assert end_of(schedule([3, 3, 2, 2, 2], 2)) == 7
+    assert end_of(schedule([5, 1, 1, 1, 1, 1], 2)) == 5
+    assert end_of(schedule([1, 1, 1, 1, 1, 5], 2)) == 7
+    assert end_of(schedule([4, 4, 4], 1)) == 12
+    assert end_of(schedule([4, 4, 4], 5)) == 4
+    assert end_of(schedule([], 3)) == 0
     with pytest.raises(ValueError):
         schedule([1.0], 0)
 
@@ -198,28 +203,42 @@ def test_updates_follow_the_trainers_schedule():
     updated = [iteration(learner, next(batches), 8)[1] is not None for _ in range(70)]
     learner.collector.shutdown()
     for first, last in ((0, 70), (0, 20), (0, 21), (25, 70), (40, 41), (70, 70)):
-        assert updates_in(first, last, cfg) == sum(updated[first:last]), (first, last)
+        assert updates_between(first, last, cfg.train) == sum(updated[first:last]), (first, last)
     plain = load_config("box_pushing", ["train.batch_size=32"])
-    assert updates_in(0, 100, plain) == 100 - 31  # from the step with a mini-batch on
+    assert updates_between(0, 100, plain.train) == 100 - 31  # from the step with a mini-batch on
 
 
 def test_steps_from_episodes_are_bounded_by_the_time_limit():
     cfg = load_config("box_pushing", ["train.episodes=10", "env.max_steps=50"])
-    assert cell_steps(cfg, 20.0) == (200, 500, "episodes")
-    assert cell_steps(cfg, 50.0) == (500, 500, "time limit")
+    assert cell_steps(cfg, 20.0) == (200, 500, "episodes", 20.0)
+    assert cell_steps(cfg, 50.0) == (500, 500, "time limit", 50.0)
+    assert cell_steps(cfg, 80.0) == (500, 500, "time limit", 50.0)  # no longer than the limit
+    assert cell_steps(cfg, None) == (500, 500, "time limit", 50.0)  # none ended
     budget = load_config("box_pushing", ["train.episodes=10", "train.env_steps=300"])
-    assert cell_steps(budget, 40.0) == (300, 300, "budget")
-    assert cell_steps(budget, 20.0) == (200, 300, "episodes")  # the episodes end it first
+    assert cell_steps(budget, 40.0) == (300, 300, "budget", 40.0)
+    assert cell_steps(budget, 20.0) == (200, 300, "episodes", 20.0)  # the episodes end it first
 
 
-def test_compiled_speedup_is_interpolated_in_log_runs():
-    points = dict(estimate.COMPILED_SPEEDUP["box_pushing"])
-    assert compiled_speedup("box_pushing", 10, "cpu") == pytest.approx(points[10])
-    assert compiled_speedup("box_pushing", 1, "cpu") == pytest.approx(points[1])
-    middle = compiled_speedup("box_pushing", 32, "cpu")
-    assert min(points[10], points[100]) < middle < max(points[10], points[100])
-    assert compiled_speedup("box_pushing", 10**6, "cpu") == pytest.approx(points[500])
-    assert compiled_speedup("box_pushing", 10, "cuda") == 1.0
+@pytest.mark.slow  # compiles a training (tens of seconds)
+def test_the_compiled_speed_up_is_measured_once_a_task_and_applied():
+    cfg = load_config("box_pushing", ["train.runs=2", "n_agents=2", "train.compile=true"])
+    calibrator = Calibrator(steps=40, seconds=2.0)
+    fast = calibrator.speedup([cfg])
+    assert fast.acting > 0 and fast.update > 0 and fast.compile_s > 0
+    assert calibrator.speedup([cfg]) is fast and len(calibrator.trainings) == 1  # eager's, once
+    eager = calibrator.training([cfg])[0]
+    assert eager.update_s / fast.update > 0
+
+
+@pytest.mark.slow  # spawns a process that imports torch and trains
+def test_a_side_by_side_timing_runs_beside_other_trainings():
+    cfg = calibration_config(load_config("box_pushing", ["train.runs=2", "n_agents=2"]), 4000)
+    assert beside(lambda: len(multiprocessing.active_children()), [cfg], 1, 1) == 1
+    assert multiprocessing.active_children() == []
+    calibrator = Calibrator(steps=40, seconds=2.0)
+    factor = calibrator.side_by_side([cfg], 2, 1)
+    assert 1.0 <= factor < 10 and calibrator.side == factor
+    assert calibrator.side_by_side([cfg], 2, 1) == factor  # measured once
 
 
 def test_estimate_and_status_together_are_refused(estimated, capsys):

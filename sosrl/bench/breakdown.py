@@ -1,10 +1,11 @@
 """Where one env step of sosrl's trainer goes: its phases timed, beside the floor.
 
-``sosrl bench --breakdown`` builds the trainer as :func:`~sosrl.bench.training.sosrl_loop`
-does, warms it up, and then times every phase of each step (:data:`PHASES`): inside the
-``Collector``, the policy's call, the env's step and its partial resets are timed by wrapping
-those methods of this learner's own policy and env; the rest of the collector's work is what
-remains of its batch; the phases after collection are marked by
+:func:`breakdown_loop` builds the trainer of a config or a pack (``sosrl bench --breakdown``:
+the bench's box-pushing config, as :func:`~sosrl.bench.training.sosrl_loop` does; ``sosrl
+study --estimate``: a study's packs), warms it up, and then times every phase of each step
+(:data:`PHASES`): inside the ``Collector``, the policy's call, the env's step and its partial
+resets are timed by wrapping those methods of this learner's own policy and env; the rest of
+the collector's work is what remains of its batch; the phases after collection are marked by
 :func:`~sosrl.trainers.loop.step_learner`'s ``clock``. The floor (the bare update arithmetic for
 the same networks, :func:`~sosrl.bench.training.floor_loop`) is timed in turns with it, so that
 the step and the floor are compared at one machine speed.
@@ -23,9 +24,10 @@ from dataclasses import asdict, dataclass
 import torch._dynamo
 
 from sosrl.bench.training import Loop, floor_loop, sync, time_side_by_side
-from sosrl.experiment import load_config
-from sosrl.trainers.learner import build_learner
+from sosrl.experiment import ExperimentConfig, load_config
+from sosrl.trainers.learner import Learner, build_learner
 from sosrl.trainers.loop import step_learner
+from sosrl.trainers.pack import Pack
 
 PHASES: dict[str, str] = {
     "policy": "the policy's call (QValueActor, PerRunEGreedyModule)",
@@ -107,15 +109,23 @@ def _timing(method: Callable, clock: PhaseClock, phase: str) -> Callable:
     return timed
 
 
-def breakdown_loop(
-    runs: int, agents: int = 5, device: str = "cpu", compile: bool = False, warmup: int = 100
-) -> tuple[Loop, PhaseClock]:
-    """The trainer of :func:`~sosrl.bench.training.sosrl_loop`, instrumented phase by phase,
-    already warmed up (past the first updates and, compiled, past compilation)."""
-    overrides = [f"train.runs={runs}", f"n_agents={agents}", f"train.device={device}"]
-    cfg = load_config("box_pushing", [*overrides, f"train.compile={compile}"])
-    learner = build_learner(cfg)
-    clock = PhaseClock(device)
+@dataclass
+class Instrumented:
+    """A learner stepped by :attr:`loop`, every phase of its steps timed by :attr:`clock`."""
+
+    loop: Loop
+    clock: PhaseClock
+    learner: Learner
+
+
+def breakdown_loop(trained: ExperimentConfig | Pack, warmup: int = 100) -> Instrumented:
+    """The trainer of ``trained`` (a config, or a pack of cells), instrumented phase by phase,
+    already stepped ``warmup`` times (past the first updates and, compiled, past
+    compilation): what ``sosrl bench --breakdown`` times and ``sosrl study --estimate``
+    calibrates."""
+    learner = build_learner(trained)
+    tc = learner.pack.base.train
+    clock = PhaseClock(tc.device)
     # Instance attributes shadow the methods for this learner's policy and env only; the
     # Collector and step_and_maybe_reset call them through the instance.
     learner.policy.forward = _timing(learner.policy.forward, clock, "policy")
@@ -129,8 +139,10 @@ def breakdown_loop(
     for _ in range(warmup):
         step()
     clock.reset()
-    name = "sosrl_compiled" if compile else "sosrl"
-    return Loop(name, runs, step, warmup=0, close=learner.collector.shutdown), clock
+    name = "sosrl_compiled" if tc.compile else "sosrl"
+    runs = learner.pack.runs
+    loop = Loop(name, runs, step, warmup=0, close=learner.collector.shutdown)
+    return Instrumented(loop, clock, learner)
 
 
 def bench_breakdown(
@@ -140,7 +152,10 @@ def bench_breakdown(
     seconds each."""
     if compile:  # compiled afresh, as bench_side_by_side does
         torch._dynamo.reset()
-    loop, clock = breakdown_loop(runs, agents, device, compile)
+    overrides = [f"train.runs={runs}", f"n_agents={agents}", f"train.device={device}"]
+    cfg = load_config("box_pushing", [*overrides, f"train.compile={compile}"])
+    timed = breakdown_loop(cfg)
+    loop, clock = timed.loop, timed.clock
     floor = floor_loop(runs, agents, device, compile=compile)
     try:
         seconds = time_side_by_side([floor, loop], min_time, device)

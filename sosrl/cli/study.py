@@ -14,15 +14,9 @@ import torch
 from sosrl.config import ConfigError
 from sosrl.envs.registry import get_task
 from sosrl.files import check_folder
-from sosrl.studies.cluster import DaskBackend, connect, parse_cluster
+from sosrl.studies.cluster import DaskBackend, Workers, connect, local_cluster, parse_cluster
 from sosrl.studies.config import SCALES, StudyConfig, load_study
-from sosrl.studies.estimate import (
-    Calibrator,
-    Workers,
-    estimate_study,
-    format_estimate,
-    local_cluster,
-)
+from sosrl.studies.estimate import Calibrator, estimate_study, format_estimate
 from sosrl.studies.layout import STUDY_RECORD
 from sosrl.studies.lease import STALE_AFTER
 from sosrl.studies.runner import LocalBackend, StudyFailed, planned, run_study

@@ -11,19 +11,35 @@ Example:
 
 from sosrl.rollouts.deployment import draw_teams
 from sosrl.rollouts.episode import EpisodeResult, greedy_test, play
-from sosrl.rollouts.protocol import cpu_copy, greedy_test_of, transfer_env, transfer_tests
-from sosrl.rollouts.transfer import TransferResult, best_runs, network_sets, transfer_test
+from sosrl.rollouts.protocol import (
+    cpu_copy,
+    greedy_batch,
+    greedy_test_of,
+    transfer_batches,
+    transfer_env,
+    transfer_tests,
+)
+from sosrl.rollouts.transfer import (
+    TransferBatch,
+    TransferResult,
+    best_runs,
+    network_sets,
+    transfer_test,
+)
 
 __all__ = [
     "EpisodeResult",
+    "TransferBatch",
     "TransferResult",
     "best_runs",
     "cpu_copy",
     "draw_teams",
+    "greedy_batch",
     "greedy_test",
     "greedy_test_of",
     "network_sets",
     "play",
+    "transfer_batches",
     "transfer_env",
     "transfer_test",
     "transfer_tests",

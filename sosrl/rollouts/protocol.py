@@ -15,6 +15,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -24,7 +25,7 @@ from sosrl.envs.registry import make_env
 from sosrl.experiment import ExperimentConfig, episode_env, greedy_env
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.rollouts.episode import EpisodeResult, greedy_test
-from sosrl.rollouts.transfer import TransferResult, transfer_test
+from sosrl.rollouts.transfer import TransferBatch, TransferResult, play_batches, setting_batches
 
 
 def greedy_test_of(
@@ -33,9 +34,16 @@ def greedy_test_of(
     """The greedy test (SPEC §4) of ``networks`` (``R × N``, on ``device``): one episode of
     each run's team in a world of its own, the worlds' start seeded by ``seed``, its time limit
     ``train.greedy_max_steps`` env steps where that is set (:func:`greedy_env`)."""
+    batch = greedy_batch(cfg)
+    env = make_env(cfg.task, batch.worlds, batch.n_test, batch.env_config, device=device, seed=seed)
+    return greedy_test(env, networks, batch.max_steps)
+
+
+def greedy_batch(cfg: ExperimentConfig) -> TransferBatch:
+    """The greedy test of ``cfg``'s runs as one batch: a world a run, each run's own team, no
+    noise, the time limit of :func:`greedy_env`."""
     env_cfg = greedy_env(cfg)
-    env = make_env(cfg.task, cfg.train.runs, cfg.n_agents, env_cfg, device=device, seed=seed)
-    return greedy_test(env, networks, env_cfg.max_steps)
+    return TransferBatch(0.0, cfg.n_agents, env_cfg, env_cfg.max_steps, 0, cfg.train.runs, 1)
 
 
 def cpu_copy(net: BatchedDuelingQNet) -> BatchedDuelingQNet:
@@ -50,6 +58,25 @@ def transfer_env(cfg: ExperimentConfig, n_test: int, max_steps: int = 0) -> Any:
     where it is > 0 (the authors' noise test: 201)."""
     env_cfg = episode_env(cfg, n_test)  # the time limit of a team of n_test
     return dataclasses.replace(env_cfg, max_steps=max_steps) if max_steps else env_cfg
+
+
+def transfer_batches(
+    cfg: ExperimentConfig,
+    networks: BatchedDuelingQNet,
+    sets: int,
+    team_sizes: Sequence[int],
+    noise: Sequence[float],
+    episodes: int,
+    max_steps: int = 0,
+) -> Iterator[TransferBatch]:
+    """Every batch of the transfer tests of ``sets`` network sets of ``networks`` at every
+    noise level and test team size, noise levels outer, in the order :func:`transfer_tests`
+    plays them (and ``sosrl study --estimate`` prices them)."""
+    for p in noise:
+        for n_test in team_sizes:
+            env_cfg = transfer_env(cfg, n_test, max_steps)
+            steps = env_cfg.max_steps
+            yield from setting_batches(env_cfg, steps, networks, sets, n_test, episodes, p)
 
 
 def transfer_tests(
@@ -67,18 +94,11 @@ def transfer_tests(
     at every noise level and test team size, noise levels outer; each result is yielded as
     soon as it is played. Every setting draws from ``seed`` alone, so a setting's result does
     not depend on which other settings are played beside it."""
-    for p in noise:
-        for n_test in team_sizes:
-            env_cfg = transfer_env(cfg, n_test, max_steps)
-            yield transfer_test(
-                cfg.task,
-                env_cfg,
-                networks,
-                runs,
-                n_test,
-                episodes,
-                p,
-                env_cfg.max_steps,
-                seed=seed,
-                device=device,
-            )
+    if not runs:  # no set to play: every setting's result holds none
+        for p in noise:
+            for n_test in team_sizes:
+                yield TransferResult(cfg.task, networks.n_agents, n_test, p, episodes, [], [])
+        return
+    batches = transfer_batches(cfg, networks, len(runs), team_sizes, noise, episodes, max_steps)
+    for _, setting in itertools.groupby(batches, key=lambda b: b.setting):
+        yield play_batches(cfg.task, networks, runs, list(setting), seed, device)

@@ -108,7 +108,93 @@ def best_runs(scores: torch.Tensor | Sequence[Sequence[float]], k: int) -> list[
     return sorted(order[:k])
 
 
+@dataclass(frozen=True)
+class TransferBatch:
+    """One batch of a transfer test, played as one batched env: the network sets ``first …
+    stop − 1`` of the tested runs, ``episodes`` worlds each, teams of ``n_test`` agents at
+    noise ``noise`` under ``env_config``, played for at most ``max_steps`` steps."""
+
+    noise: float
+    n_test: int
+    env_config: Any
+    max_steps: int
+    first: int
+    stop: int
+    episodes: int
+
+    @property
+    def worlds(self) -> int:
+        return (self.stop - self.first) * self.episodes
+
+    @property
+    def setting(self) -> tuple[float, int]:
+        return self.noise, self.n_test
+
+
+def setting_batches(
+    env_config: Any,
+    max_steps: int,
+    networks: BatchedDuelingQNet,
+    sets: int,
+    n_test: int,
+    episodes: int,
+    noise: float,
+) -> list[TransferBatch]:
+    """The batches one setting's ``sets`` network sets are played in, in order: as many sets
+    a batch as :func:`sets_per_batch_for` allows."""
+    if episodes < 1 or n_test < 1:
+        raise ValueError(f"episodes and n_test must be >= 1, got {episodes}, {n_test}")
+    per_batch = sets_per_batch_for(networks, n_test, episodes)
+    return [
+        TransferBatch(
+            float(noise),
+            n_test,
+            env_config,
+            max_steps,
+            start,
+            min(start + per_batch, sets),
+            episodes,
+        )
+        for start in range(0, sets, per_batch)
+    ]
+
+
 @torch.no_grad()
+def play_batches(
+    task: str,
+    networks: BatchedDuelingQNet,
+    runs: Sequence[int],
+    batches: Sequence[TransferBatch],
+    seed: int = 0,
+    device: str = "cpu",
+) -> TransferResult:
+    """Play one setting's ``batches`` (of :func:`setting_batches`, for the sets ``runs``): each
+    episode draws its team (:func:`~sosrl.rollouts.deployment.draw_teams`), every draw from
+    ``seed`` alone."""
+    gen = torch.Generator().manual_seed(seed)
+    trained = networks.n_agents
+    score = get_task(task).score
+    scores: list[float] = []
+    for batch in batches:
+        chunk = torch.tensor(list(runs[batch.first : batch.stop]))
+        local = draw_teams(trained, batch.n_test, batch.worlds, gen)  # [W, #Ts] within a set
+        run_of_world = chunk.repeat_interleave(batch.episodes)[:, None]
+        team = networks.select(run_of_world * trained + local)
+        env = make_env(
+            task,
+            batch.worlds,
+            batch.n_test,
+            batch.env_config,
+            device=device,
+            seed=int(torch.randint(2**31, (1,), generator=gen)),
+        )
+        result = play(env, team.to(device), batch.max_steps, batch.noise, gen)
+        scores += score(result).reshape(len(chunk), batch.episodes).mean(dim=1).tolist()
+    noise, n_test = batches[0].setting if batches else (0.0, 0)
+    episodes = batches[0].episodes if batches else 0
+    return TransferResult(task, trained, n_test, noise, episodes, list(runs), scores)
+
+
 def transfer_test(
     task: str,
     env_config: Any,
@@ -129,29 +215,8 @@ def transfer_test(
         n_test: #Ts, agents per test team.
         episodes: test episodes per set; each draws its own team.
         noise: p, the probability of a random action per agent and step.
+        max_steps: the step cap of an episode.
     """
-    if episodes < 1 or n_test < 1:
-        raise ValueError(f"episodes and n_test must be >= 1, got {episodes}, {n_test}")
-    gen = torch.Generator().manual_seed(seed)
-    trained = networks.n_agents
-    sets_per_batch = sets_per_batch_for(networks, n_test, episodes)
-    score = get_task(task).score
-    scores: list[float] = []
-    for start in range(0, len(runs), sets_per_batch):
-        chunk = torch.tensor(list(runs[start : start + sets_per_batch]))
-        worlds = len(chunk) * episodes
-        local = draw_teams(trained, n_test, worlds, gen)  # [W, #Ts] within a set
-        run_of_world = chunk.repeat_interleave(episodes)[:, None]
-        team = networks.select(run_of_world * trained + local)
-        env = make_env(
-            task,
-            worlds,
-            n_test,
-            env_config,
-            device=device,
-            seed=int(torch.randint(2**31, (1,), generator=gen)),
-        )
-        result = play(env, team.to(device), max_steps, noise, gen)
-        per_episode = score(result).reshape(len(chunk), episodes)
-        scores += per_episode.mean(dim=1).tolist()
-    return TransferResult(task, trained, n_test, float(noise), episodes, list(runs), scores)
+    batches = setting_batches(env_config, max_steps, networks, len(runs), n_test, episodes, noise)
+    result = play_batches(task, networks, runs, batches, seed, device)
+    return replace(result, tested=n_test, noise=float(noise), episodes=episodes)

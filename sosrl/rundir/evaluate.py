@@ -123,6 +123,13 @@ def greedy_row(cfg: ExperimentConfig, summary: dict) -> dict[str, Any]:
     }
 
 
+def sets_to_test(spec: EvalConfig, runs: int) -> int:
+    """The most network sets :func:`evaluate_run` tests of ``runs`` runs: every run with
+    ``select="best"`` (it ranks them all), else ``min(spec.sets, runs)`` (box-pushing tests
+    only the runs that passed their greedy test, so often fewer)."""
+    return runs if spec.select == "best" else min(spec.sets, runs)
+
+
 Progress = Callable[[dict[str, Any]], None]
 """Called with each transfer row as soon as it is known (with ``select="best"``, the rows of a
 test team size come together, once all its noise levels are played)."""
@@ -171,7 +178,7 @@ def _best_rows(
     """``select="best"``: every run tested once per (noise level, #Ts); per #Ts the best
     ``min(sets, R)`` runs by :func:`~sosrl.rollouts.transfer.best_runs` on those scores; the
     rows over the kept runs, noise levels outer. The authors' code, not SPEC §4's draw."""
-    every_run = list(range(networks.n_runs))
+    every_run = list(range(sets_to_test(spec, networks.n_runs)))
     kept: dict[tuple[int, int], dict[str, Any]] = {}  # rows by (noise index, size index)
     for j, n_test in enumerate(sizes):
         results = list(

@@ -24,8 +24,14 @@ import torch
 from sosrl.envs.registry import get_task
 from sosrl.experiment import ExperimentConfig
 from sosrl.modules.dueling import BatchedDuelingQNet
-from sosrl.rollouts.protocol import cpu_copy, greedy_test_of, transfer_tests
-from sosrl.rollouts.transfer import network_sets
+from sosrl.rollouts.protocol import (
+    cpu_copy,
+    greedy_batch,
+    greedy_test_of,
+    transfer_batches,
+    transfer_tests,
+)
+from sosrl.rollouts.transfer import TransferBatch, network_sets
 
 
 @dataclass
@@ -52,6 +58,10 @@ class GreedyScoreHook:
     def __init__(self, seed: int = 0):
         self.seed = seed
 
+    def batches(self, cfg: ExperimentConfig, networks: BatchedDuelingQNet) -> list[TransferBatch]:
+        """What a call plays (how ``sosrl study --estimate`` prices it)."""
+        return [greedy_batch(cfg)]
+
     def __call__(self, ctx: HookContext) -> dict[str, float]:
         cfg = ctx.cfg
         result = greedy_test_of(cfg, cpu_copy(ctx.networks), self.seed)
@@ -77,6 +87,13 @@ class TransferHook:
     ):
         self.team_sizes, self.noise = tuple(team_sizes), noise
         self.sets, self.episodes, self.seed = sets, episodes, seed
+
+    def batches(self, cfg: ExperimentConfig, networks: BatchedDuelingQNet) -> list[TransferBatch]:
+        """What a call plays at most (``sets`` sets qualifying): its greedy test, then the
+        transfer tests."""
+        sets = min(self.sets, cfg.train.runs)
+        tests = transfer_batches(cfg, networks, sets, self.team_sizes, [self.noise], self.episodes)
+        return [greedy_batch(cfg), *tests]
 
     def __call__(self, ctx: HookContext) -> dict[str, float]:
         cfg = ctx.cfg

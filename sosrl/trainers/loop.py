@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from sosrl.experiment import ExperimentConfig
+from sosrl.experiment import ExperimentConfig, TrainConfig
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.progress import progress_bar
 from sosrl.rollouts.episode import EpisodeResult
@@ -255,7 +255,7 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     mark("bookkeeping")
     drawn = losses = None
     per_update = tc.target_update_unit == "update"
-    if learning and step % tc.learn_every == 0 and learner.buffer.filled >= batch_size:
+    if will_update(step, tc, learner.buffer.filled, batch_size):
         drawn = learner.buffer.draw()
         mark("draw")
         losses = learner.update(learner.buffer.stored, *drawn)
@@ -266,6 +266,23 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
         learner.target.step()  # copies every target_update env steps
     mark("target")
     return step, drawn, losses
+
+
+def will_update(step, tc: TrainConfig, filled, batch_size: int | None = None):
+    """Whether env step ``step`` (1-based) is followed by an update (SPEC §1): past
+    ``train.learning_starts``, a multiple of ``train.learn_every``, with ``filled``
+    transitions a memory (at least a mini-batch of ``batch_size``, default
+    ``train.batch_size``). Ints give a bool; tensors of steps and fills, a tensor of them
+    (how ``sosrl study --estimate`` counts a training's updates)."""
+    batch = tc.batch_size if batch_size is None else batch_size
+    return (step > tc.learning_starts) & (step % tc.learn_every == 0) & (filled >= batch)
+
+
+def updates_between(first: int, last: int, tc: TrainConfig) -> int:
+    """How many of the env steps ``first + 1 … last`` of a training are followed by an update
+    (:func:`will_update`, one transition a memory per env step)."""
+    t = torch.arange(first + 1, last + 1)
+    return int(will_update(t, tc, t.clamp(max=tc.buffer_size)).sum())
 
 
 def step_learner(learner: Learner, clock: Callable[[str], None] | None = None):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import resource
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -49,6 +50,12 @@ def memory_parts(cfg: ExperimentConfig) -> dict[str, int]:
     networks = agents * params * FLOAT * NETWORK_COPIES
     log = tc.episodes * ((1 + components) * FLOAT + 4 + 1)  # values, length, outcome
     return {"train.buffer_size": replay, "train.hidden": networks, "train.episodes": log}
+
+
+def deployed_bytes(per_network: int, worlds: int, n_test: int) -> int:
+    """The weights a test batch of ``worlds`` worlds of ``n_test`` agents copies, for networks
+    of ``per_network`` parameters each (:mod:`~sosrl.rollouts.transfer` caps it)."""
+    return per_network * worlds * n_test * FLOAT
 
 
 def check_fits(configs: Sequence[ExperimentConfig]) -> None:
@@ -114,3 +121,13 @@ def available_bytes(device: str = "cpu") -> int:
 def runs_that_fit(cfg: ExperimentConfig, share: float = 0.5) -> int:
     """How many runs of ``cfg`` fit in ``share`` of the memory available (at least one)."""
     return max(1, int(share * available_bytes(cfg.train.device) // bytes_per_run(cfg)))
+
+
+def resident_bytes() -> int:
+    """This process's resident memory now (``/proc/self/statm``; its peak where that is not
+    readable)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
