@@ -100,5 +100,6 @@ def transfer_tests(
                 yield TransferResult(cfg.task, networks.n_agents, n_test, p, episodes, [], [])
         return
     batches = transfer_batches(cfg, networks, len(runs), team_sizes, noise, episodes, max_steps)
-    for _, setting in itertools.groupby(batches, key=lambda b: b.setting):
-        yield play_batches(cfg.task, networks, runs, list(setting), seed, device)
+    for (p, n_test), setting in itertools.groupby(batches, key=lambda b: b.setting):
+        scores = play_batches(cfg.task, networks, runs, list(setting), seed, device)
+        yield TransferResult(cfg.task, networks.n_agents, n_test, p, episodes, list(runs), scores)

@@ -167,10 +167,10 @@ def play_batches(
     batches: Sequence[TransferBatch],
     seed: int = 0,
     device: str = "cpu",
-) -> TransferResult:
-    """Play one setting's ``batches`` (of :func:`setting_batches`, for the sets ``runs``): each
-    episode draws its team (:func:`~sosrl.rollouts.deployment.draw_teams`), every draw from
-    ``seed`` alone."""
+) -> list[float]:
+    """Play one setting's ``batches`` (of :func:`setting_batches`, for the sets ``runs``) and
+    return each set's mean episode score: each episode draws its team
+    (:func:`~sosrl.rollouts.deployment.draw_teams`), every draw from ``seed`` alone."""
     gen = torch.Generator().manual_seed(seed)
     trained = networks.n_agents
     score = get_task(task).score
@@ -190,9 +190,7 @@ def play_batches(
         )
         result = play(env, team.to(device), batch.max_steps, batch.noise, gen)
         scores += score(result).reshape(len(chunk), batch.episodes).mean(dim=1).tolist()
-    noise, n_test = batches[0].setting if batches else (0.0, 0)
-    episodes = batches[0].episodes if batches else 0
-    return TransferResult(task, trained, n_test, noise, episodes, list(runs), scores)
+    return scores
 
 
 def transfer_test(
@@ -218,5 +216,6 @@ def transfer_test(
         max_steps: the step cap of an episode.
     """
     batches = setting_batches(env_config, max_steps, networks, len(runs), n_test, episodes, noise)
-    result = play_batches(task, networks, runs, batches, seed, device)
-    return replace(result, tested=n_test, noise=float(noise), episodes=episodes)
+    scores = play_batches(task, networks, runs, batches, seed, device)
+    trained = networks.n_agents
+    return TransferResult(task, trained, n_test, float(noise), episodes, list(runs), scores)

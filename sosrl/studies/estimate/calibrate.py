@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sosrl.bench.calibration import (
+    TestTiming,
     TrainingTiming,
     beside,
     time_test_batch,
@@ -36,11 +37,17 @@ class Calibrator:
     steps (at most ``seconds``); ``side_by_side`` given fixes that factor, else it is
     measured."""
 
-    def __init__(self, steps=300, seconds=8.0, note=None, side_by_side: float | None = None):
+    def __init__(
+        self,
+        steps: int = 300,
+        seconds: float = 8.0,
+        note: Callable[[str], None] | None = None,
+        side_by_side: float | None = None,
+    ):
         self.steps, self.seconds, self.side = steps, seconds, side_by_side
         self.note: Callable[[str], None] = note or (lambda text: None)
         self.trainings: dict[Any, TrainingTiming] = {}
-        self.tests: dict[Any, Any] = {}
+        self.tests: dict[Any, TestTiming] = {}
         self.compiled: dict[str, Compiled] = {}
         self.spent = 0.0
 
@@ -65,9 +72,9 @@ class Calibrator:
     def speedup(self, configs: Sequence[ExperimentConfig]) -> Compiled:
         """Compiled over eager for ``configs``' task, measured once, on the first training of
         that task asked for."""
+        eager = self.training(configs)[0]  # its own seconds counted once, by training()
 
         def measure() -> Compiled:
-            eager = self.training(configs)[0]
             self.note(f"calibrating a compiled training ({configs[0].task}): tens of seconds")
             fast = self._train(configs, compile=True)
             compile_s = fast.build_s + fast.warm_s - eager.build_s - eager.warm_s
