@@ -47,7 +47,8 @@ scales:
       sets: 24
       episodes: 30
       max_steps: 201
-  paper:            # the authors': 100 runs of 8,000 episodes, the best 50 reported
-    overrides:
+  paper:            # the authors': 100 runs of 8,000 episodes, the best 50 reported; compiled,
+    overrides:      # and each cell's finished runs dropped as they finish (train.drop_finished)
       train.runs: 100
       train.episodes: 8000
+      train.compile: true

@@ -133,6 +133,12 @@ class TrainConfig:
     (:class:`sosrl.viewing.video.VideoHook`); needs moviepy < 2 (the ``video`` extra)."""
     checkpoint_every: int = 10_000
     """Env steps between checkpoints (0: only at the end)."""
+    drop_finished: float = 0.5
+    """Stop stepping the runs that have played their episodes once no more than this share of
+    the runs stepped is still training (0: step every run to the end): the unfinished go on
+    in a learner of their own (:mod:`sosrl.trainers.compact`), exactly as they would have, and a
+    finished run costs nothing more. Changes no result; at most a few rebuilds (and, with
+    ``compile``, compilations) a training."""
     out_dir: str = "runs"
     """Folder in which each training gets its own run directory."""
     name: str = ""
@@ -213,6 +219,12 @@ class TrainConfig:
             f"{p}eval_video",
             self.eval_video,
             "films the evaluation hooks: set train.eval_every too",
+        )
+        check(
+            0.0 <= self.drop_finished < 1.0,
+            f"{p}drop_finished",
+            self.drop_finished,
+            "must lie in [0, 1): the share of the runs stepped still training (0: never drop)",
         )
         check("/" not in self.name, f"{p}name", self.name, "must be a plain folder name")
 

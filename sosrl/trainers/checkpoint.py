@@ -33,10 +33,14 @@ from sosrl.files import save_torch
 from sosrl.torchrl_compat import collector_next_input
 from sosrl.trainers.learner import Learner
 
-FORMAT = "sosrl.checkpoint/5"
-"""Version 5: the configs it was trained under (version 4: the replay memories' filled rows
-only, random streams' counts in place of generator states, every cell of a pack's evaluations
-and end)."""
+FORMAT = "sosrl.checkpoint/6"
+"""Version 6: the runs still stepped (``runs``; the env, networks, memories and collector hold
+those alone). Version 5: the configs it was trained under (version 4: the replay memories'
+filled rows only, random streams' counts in place of generator states, every cell of a pack's
+evaluations and end)."""
+
+READS = (FORMAT, "sosrl.checkpoint/5")
+"""The formats this version resumes: a version-5 file steps all its runs."""
 
 KEYS = (
     "format",
@@ -56,11 +60,21 @@ KEYS = (
     "evaluations",
     "finished_at",
 )
-"""What every checkpoint holds (:func:`read_checkpoint` refuses a file that lacks any)."""
+"""What every checkpoint holds (and, from version 6, ``runs``); :func:`read_checkpoint` refuses a
+file that lacks any."""
 
-NOT_TRAINED = ("out_dir", "name", "log_every", "log_per_run", "checkpoint_every", "eval_video")
-"""``train`` fields that change where a run lies or what it logs and when it saves, not what
-it trains: a run directory (or a study) moved elsewhere, or logged more often, resumes."""
+NOT_TRAINED = (
+    "out_dir",
+    "name",
+    "log_every",
+    "log_per_run",
+    "checkpoint_every",
+    "eval_video",
+    "drop_finished",
+)
+"""``train`` fields that change where a run lies, what it logs, when it saves or when its
+finished runs stop being stepped, not what it trains: a run directory (or a study) moved
+elsewhere, or logged more often, resumes."""
 
 
 def trained_config(cfg: ExperimentConfig) -> dict[str, Any]:
@@ -73,11 +87,22 @@ def trained_config(cfg: ExperimentConfig) -> dict[str, Any]:
 
 def save_checkpoint(learner: Learner, path: str | Path) -> Path:
     """Write ``learner``'s state to ``path`` (atomically: a crash leaves the old file)."""
-    carrier = collector_next_input(learner.collector)  # the data of the next policy call
     state = {
         "format": FORMAT,
         "configs": [trained_config(cfg) for cfg in learner.pack.cells],
+        **learner_state(learner),
+    }
+    return save_torch(state, path)
+
+
+def learner_state(learner: Learner) -> dict[str, Any]:
+    """Everything a training holds, as plain tensors, numbers and containers: what a
+    checkpoint saves beside its format and configs, and what
+    :func:`~sosrl.trainers.compact.compacted` carries into a learner of fewer runs."""
+    carrier = collector_next_input(learner.collector)  # the data of the next policy call
+    return {
         "env_steps": learner.env_steps,
+        "runs": learner.runs.clone(),
         "loss": learner.loss.state_dict(),  # online and target networks
         "final": learner.final.state_dict(),
         "optim": learner.optim.state_dict(),
@@ -94,7 +119,6 @@ def save_checkpoint(learner: Learner, path: str | Path) -> Path:
         "evaluations": learner.evaluations,
         "finished_at": [-1 if s is None else s for s in learner.finished_at],
     }
-    return save_torch(state, path)
 
 
 def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
@@ -111,7 +135,7 @@ def read_checkpoint(path: str | Path, mmap: bool = False) -> dict:
         raise ArtifactError(
             path, f"not a readable sosrl checkpoint ({type(err).__name__})"
         ) from None
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
+    if not isinstance(state, dict) or state.get("format") not in READS:
         found = state.get("format") if isinstance(state, dict) else None
         if isinstance(found, str) and found.startswith("sosrl.checkpoint/"):
             raise CheckpointVersionError(
@@ -185,34 +209,20 @@ def checkpoint_step(path: str | Path) -> int:
         raise ArtifactError(path, "checkpoint without a step count") from None
 
 
+def checkpoint_runs(path: str | Path) -> torch.Tensor | None:
+    """The runs a checkpoint still steps (``[R']`` long), None when it steps all of them (a
+    version-5 file); memory-mapped, read before the learner is built."""
+    runs = read_checkpoint(path, mmap=True).get("runs")
+    return None if runs is None else torch.as_tensor(runs, dtype=torch.long).clone()
+
+
 def load_checkpoint(learner: Learner, path: str | Path) -> None:
-    """Restore a checkpoint into a learner freshly built from the same config."""
+    """Restore a checkpoint into a learner freshly built from the same config, for the runs
+    the checkpoint steps (:func:`checkpoint_runs`)."""
     path = Path(path)
     state = read_checkpoint(path)
-    device = learner.env.device
     try:
-        learner.loss.load_state_dict(state["loss"])
-        learner.final.load_state_dict(state["final"])
-        learner.optim.load_state_dict(state["optim"])
-        learner.explore.load_state_dict(state["explore"])
-        learner.buffer.load_state_dict(state["buffer"])  # copied into the storage's device
-        learner.env.load_checkpoint_state(state["env"])
-        learner.log.load_state_dict(state["log"])
-        learner.target.counter = int(state["target_counter"])
-        learner.env_steps = int(state["env_steps"])
-        learner.log_since = state["log_since"]
-        evaluations = state["evaluations"]
-        if len(evaluations) != len(learner.pack.cells):
-            raise ValueError(
-                f"{len(evaluations)} cells' evaluations, not {len(learner.pack.cells)}"
-            )
-        learner.evaluations = [[dict(e) for e in cell] for cell in evaluations]
-        learner.finished_at = [None if s < 0 else int(s) for s in state["finished_at"]]
-        carrier = collector_next_input(learner.collector)
-        saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
-        for key in state["carrier_keys"]:
-            key = tuple(key) if len(key) > 1 else key[0]
-            carrier.set(key, saved.get(key).to(device))
+        restore_state(learner, state)
     except torch.OutOfMemoryError:
         raise  # not the file's fault
     except (RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as err:
@@ -224,3 +234,33 @@ def load_checkpoint(learner: Learner, path: str | Path) -> None:
         raise ArtifactError(
             path, f"does not fit the trainer this config builds: {detail or type(err).__name__}"
         ) from None
+
+
+def restore_state(learner: Learner, state: dict[str, Any]) -> None:
+    """Set ``learner`` (built for the runs ``state`` steps) to what :func:`learner_state` gave."""
+    device = learner.env.device
+    runs = state.get("runs")
+    if runs is not None and not torch.equal(torch.as_tensor(runs), learner.runs):
+        raise ValueError(
+            f"a state of runs {runs.tolist()} for a learner of {learner.runs.tolist()}"
+        )
+    learner.loss.load_state_dict(state["loss"])
+    learner.final.load_state_dict(state["final"])
+    learner.optim.load_state_dict(state["optim"])
+    learner.explore.load_state_dict(state["explore"])
+    learner.buffer.load_state_dict(state["buffer"])  # copied into the storage's device
+    learner.env.load_checkpoint_state(state["env"])
+    learner.log.load_state_dict(state["log"])
+    learner.target.counter = int(state["target_counter"])
+    learner.env_steps = int(state["env_steps"])
+    learner.log_since = state["log_since"]
+    evaluations = state["evaluations"]
+    if len(evaluations) != len(learner.pack.cells):
+        raise ValueError(f"{len(evaluations)} cells' evaluations, not {len(learner.pack.cells)}")
+    learner.evaluations = [[dict(e) for e in cell] for cell in evaluations]
+    learner.finished_at = [None if s < 0 else int(s) for s in state["finished_at"]]
+    carrier = collector_next_input(learner.collector)
+    saved = TensorDict.from_dict(state["carrier"], batch_size=carrier.batch_size)
+    for key in state["carrier_keys"]:
+        key = tuple(key) if len(key) > 1 else key[0]
+        carrier.set(key, saved.get(key).to(device))

@@ -88,35 +88,45 @@ class EpisodeLog:
         self.stopped |= just
         return just
 
-    def record(self, batch: TensorDictBase) -> torch.Tensor:
-        """Account for one collector step ``[R, 1]``; return the runs that just completed.
+    def record(self, batch: TensorDictBase, runs: torch.Tensor | None = None) -> torch.Tensor:
+        """Account for one collector step ``[R', 1]`` of the runs ``runs`` (``[R']`` indices of
+        this log's runs, in the batch's order; all ``R`` when None); return the runs that just
+        completed.
 
         Returns:
             ``[R]`` bool, True for the runs whose last budgeted episode ended at this step.
         """
         nxt = batch.get("next")
-        step = torch.stack(  # [R, 1 + terms]: the team reward, then each weighted term
+        step = torch.stack(  # [R', 1 + terms]: the team reward, then each weighted term
             [
                 nxt.get(("agents", "reward"))[:, 0, 0, 0],
                 *(nxt.get(("info", f"reward_{n}"))[:, 0] for n in self.components),
             ],
             -1,
-        )
-        self._running += step.to(self._running)
+        ).to(self._running)
         done = nxt.get("done")[:, 0, 0].cpu()
-        open_ = done & ~self.finished
+        if runs is None:
+            self._running += step
+        else:  # the same sums, in the rows of the runs stepped
+            runs = runs.cpu()
+            self._running[runs] += step
+        stepped = slice(None) if runs is None else runs
+        open_ = done & ~self.finished[stepped]  # [R']
         just = torch.zeros(self.runs, dtype=torch.bool)
         if open_.any():
-            runs = open_.nonzero().squeeze(-1)
-            slots = self.count[runs]
-            self._values[runs, slots] = self._running[runs]
-            self.lengths[runs, slots] = nxt.get(("info", "step_count"))[:, 0].cpu()[runs].int()
-            self.outcomes[runs, slots] = (
-                nxt.get(("info", "outcome"))[:, 0].cpu()[runs].to(torch.int8)
-            )
-            self.count[runs] += 1
-            just[runs] = self.count[runs] >= self.budget
-        self._running.masked_fill_(done[:, None], 0.0)
+            ended = open_.nonzero().squeeze(-1)  # in the batch
+            rows = ended if runs is None else runs[ended]  # in the log
+            slots = self.count[rows]
+            self._values[rows, slots] = self._running[rows]
+            info = nxt.get("info")
+            self.lengths[rows, slots] = info.get("step_count")[:, 0].cpu()[ended].int()
+            self.outcomes[rows, slots] = info.get("outcome")[:, 0].cpu()[ended].to(torch.int8)
+            self.count[rows] += 1
+            just[rows] = self.count[rows] >= self.budget
+        if runs is None:
+            self._running.masked_fill_(done[:, None], 0.0)
+        else:
+            self._running[runs[done]] = 0.0
         return just
 
     def window_per_run(self, since: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -70,6 +70,11 @@ class Learner:
     log: EpisodeLog
     pack: Pack
     """The cells trained: their runs side by side, cell after cell."""
+    runs: torch.Tensor = field(default_factory=lambda: torch.arange(0))
+    """``[R']`` long: the pack's runs that this learner steps, in order (all ``R`` until the
+    finished ones are dropped, :mod:`~sosrl.trainers.compact`). The env, networks, exploration,
+    loss, optimizer, memories and collector hold these runs only; :attr:`final`, :attr:`log`
+    and the evaluations hold all ``R``."""
     env_steps: int = 0
     log_since: torch.Tensor | None = None
     """Episode counts at the last TensorBoard write (the window of the next one)."""
@@ -80,6 +85,24 @@ class Learner:
     batches: Iterator | None = field(default=None, repr=False)
     """The collector's batches as :func:`~sosrl.trainers.loop.step_learner` draws them."""
 
+    @property
+    def stepping_all(self) -> bool:
+        """Whether every run of the pack is still stepped (none dropped)."""
+        return len(self.runs) == self.pack.runs
+
+    def current(self) -> BatchedDuelingQNet:
+        """Each of the pack's runs' networks now, in ``net``'s form, ``R × N``: a finished run's
+        as of the end of its budget (:attr:`final`), the others' as trained so far; ``net``
+        itself while no run has finished. What the evaluation hooks test, so that a run's
+        evaluations do not depend on when the finished runs were dropped."""
+        finished = self.log.finished
+        if self.stepping_all and not finished.any():
+            return self.net
+        nets = self.final.select(torch.arange(self.final.n_networks).reshape(self.pack.runs, -1))
+        training = (~finished[self.runs]).nonzero().squeeze(-1)  # among the runs stepped
+        _copy_networks(nets, self.runs[training], self.net, training)
+        return nets
+
     def deployed(self, nets: BatchedDuelingQNet) -> BatchedDuelingQNet:
         """``nets`` (rows of ``net`` or ``final``) as the agent networks a team deploys,
         ``W × N``: what every test and ``networks.pt`` get (SPEC §1 "Learners")."""
@@ -87,17 +110,25 @@ class Learner:
         return deployed(nets, cfg.train.learner, cfg.n_agents)
 
 
-def build_learner(cells: ExperimentConfig | Pack) -> Learner:
+def build_learner(cells: ExperimentConfig | Pack, runs: torch.Tensor | None = None) -> Learner:
     """All components for a config, or for a pack of cells trained as one, seeded: the same
-    config gives the same training on CPU, alone or packed."""
+    config gives the same training on CPU, alone or packed.
+
+    ``runs`` (``[R']`` long, increasing; default all ``R``) are the pack's runs to step: the
+    env, networks, exploration, loss, memories and collector are built for those alone, each
+    from its own run's seed, while the episode log and the final networks cover all ``R`` (the
+    learner that :func:`~sosrl.trainers.compact.compacted` or a resumed checkpoint fills).
+    """
     pack = cells if isinstance(cells, Pack) else Pack((cells,))
     cfg = pack.base
     tc = cfg.train
+    runs = torch.arange(pack.runs) if runs is None else runs.cpu().long()
     # Every random draw of run r — its world's starts, its initial weights, its agents'
     # exploration, its memories' mini-batches — comes from its own seed (sosrl.streams), so a
     # run trains alike whatever other runs share the tensors.
-    seeds = pack.seeds()
-    env = training_env(pack, seeds)
+    every_seed = pack.seeds()
+    seeds = [every_seed[r] for r in runs.tolist()]
+    env = training_env(pack, runs)
     networks = make_networks(env, tc, seeds)
     net = networks.params
     actor = q_actor(networks.team, env.full_action_spec)
@@ -109,17 +140,20 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
     policy = exploring_policy(acting, explore)
     loss = make_learner_loss(actor, networks, tc, seeds)
     buffer = replay_memories(env, tc, seeds, cfg.n_agents)
-    collector = step_collector(env, policy, pack.runs)
+    collector = step_collector(env, policy, len(runs))
     log = episode_log(env, tc, pack.runs)
     target = make_target_updater(loss, target_period(cfg))
     optim = make_optimizer(trained_parameters(networks, loss), tc.lr)
-    update = learner_update(loss, optim, tc, pack.runs, cfg.n_agents)
-    rows = torch.arange(net.n_networks).reshape(pack.runs, net.n_agents)
+    update = learner_update(loss, optim, tc, len(runs), cfg.n_agents)
+    # Every run's final networks, R × N: the stepped runs' initial ones until they finish (a
+    # learner of fewer runs gets the others' from the learner or checkpoint it continues).
+    owner = torch.zeros(pack.runs, dtype=torch.long).index_copy_(0, runs, torch.arange(len(runs)))
+    final = net.select(network_rows(owner, net.n_agents).reshape(pack.runs, net.n_agents))
     return Learner(
         env=env,
         net=net,
         q_net=networks.team,
-        final=net.select(rows),
+        final=final,
         explore=explore,
         policy=policy,
         loss=loss,
@@ -130,20 +164,23 @@ def build_learner(cells: ExperimentConfig | Pack) -> Learner:
         collector=collector,
         log=log,
         pack=pack,
+        runs=runs,
         log_since=log.count.clone(),
         evaluations=[[] for _ in pack.cells],
         finished_at=[None] * len(pack.cells),
     )
 
 
-def training_env(pack: Pack, seeds: Sequence[int]) -> EnvBase:
-    """The batched env of a pack's ``R`` runs, one world each, world ``r`` seeded by
-    ``seeds[r]`` (each cell's worlds with its own reward parameters when cells are packed)."""
+def training_env(pack: Pack, runs: torch.Tensor) -> EnvBase:
+    """The batched env of a pack's runs ``runs`` (``[R']``), one world each, seeded by its run's
+    seed (each cell's worlds with its own reward parameters when cells are packed)."""
     cfg, tc = pack.base, pack.base.train
-    per_world = pack.world_configs() if len(pack.cells) > 1 else None
+    chosen = runs.tolist()
+    worlds = pack.world_configs()
+    per_world = [worlds[r] for r in chosen] if len(pack.cells) > 1 else None
     env = make_env(
         cfg.task,
-        pack.runs,
+        len(chosen),
         cfg.n_agents,
         episode_env(cfg),
         device=tc.device,
@@ -151,7 +188,8 @@ def training_env(pack: Pack, seeds: Sequence[int]) -> EnvBase:
         compile_step=tc.compile,
         per_world=per_world,
     )
-    env.set_world_seeds(seeds)
+    every_seed = pack.seeds()
+    env.set_world_seeds([every_seed[r] for r in chosen])
     return env
 
 
@@ -226,9 +264,29 @@ def learner_update(
     )
 
 
-def snapshot(final: BatchedDuelingQNet, net: BatchedDuelingQNet, runs: torch.Tensor) -> None:
-    """Copy the networks of ``runs`` (``[R]`` bool) from ``net`` into ``final``."""
-    rows = runs.repeat_interleave(net.n_agents).to(net.weights[0].device)
+def snapshot(
+    final: BatchedDuelingQNet, net: BatchedDuelingQNet, just: torch.Tensor, runs: torch.Tensor
+) -> None:
+    """Copy into ``final`` the networks of the runs ``just`` (``[R]`` bool over the pack's runs)
+    from ``net``, which holds the runs ``runs`` (``[R']``, :attr:`Learner.runs`)."""
+    stepped = just[runs].nonzero().squeeze(-1)
+    if stepped.numel():
+        _copy_networks(final, runs[stepped], net, stepped)
+
+
+def network_rows(runs: torch.Tensor, agents: int) -> torch.Tensor:
+    """The flat network indices ``r·N + n`` of runs ``runs`` (``[k]`` long), ``[k·N]``."""
+    return (runs[:, None] * agents + torch.arange(agents, device=runs.device)).reshape(-1)
+
+
+def _copy_networks(
+    dst: BatchedDuelingQNet, dst_runs: torch.Tensor, src: BatchedDuelingQNet, src_runs: torch.Tensor
+) -> None:
+    """``dst``'s networks of runs ``dst_runs`` set to ``src``'s of runs ``src_runs``."""
+    agents = src.n_agents
+    device = src.weights[0].device
+    to_rows = network_rows(dst_runs.to(device), agents)
+    from_rows = network_rows(src_runs.to(device), agents)
     with torch.no_grad():
-        for dst, src in zip([*final.parameters()], [*net.parameters()], strict=True):
-            dst[rows] = src[rows]
+        for mine, theirs in zip([*dst.parameters()], [*src.parameters()], strict=True):
+            mine[to_rows] = theirs[from_rows]

@@ -31,12 +31,13 @@ from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.progress import progress_bar
 from sosrl.rollouts.episode import EpisodeResult
 from sosrl.rollouts.protocol import greedy_test_of
-from sosrl.trainers.checkpoint import load_checkpoint, save_checkpoint
+from sosrl.trainers.checkpoint import checkpoint_runs, load_checkpoint, save_checkpoint
+from sosrl.trainers.compact import compacted, should_drop
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.trainers.learner import Learner, build_learner, snapshot
 from sosrl.trainers.pack import Pack
-from sosrl.trainers.scalars import log_scalars, mean_q
+from sosrl.trainers.scalars import log_scalars, mean_q, of_training_runs
 
 
 @dataclass
@@ -111,29 +112,35 @@ def train_pack(
     loggers = list(loggers) if loggers is not None else [None] * len(pack.cells)
     perf_logger = pack_logger if pack_logger is not None else loggers[0]
     learner = _start(pack, checkpoint, resume)
-    log, runs = learner.log, pack.runs
+    runs = pack.runs
     start, start_step, last_shown = time.perf_counter(), learner.env_steps, 0.0
     last_loss = last_q = None
     every = tc.eval_every or 1
     # Each cell's evaluations come when its own slowest run has done the next multiple of
     # train.eval_every episodes, as when it trains alone.
     slices = pack.slices()
-    next_eval = [(int(log.count[sl].min()) // every + 1) * every for sl in slices]
-    initial = log.progress(learner.env_steps)
-    bar = progress_bar(runs * log.budget, "episodes", "ep", enabled=progress, initial=initial)
+    next_eval = [(int(learner.log.count[sl].min()) // every + 1) * every for sl in slices]
+    initial = learner.log.progress(learner.env_steps)
+    bar = progress_bar(
+        runs * learner.log.budget, "episodes", "ep", enabled=progress, initial=initial
+    )
     writers = {*loggers, perf_logger} - {None}
 
     with bar:
-        for batch in learner.collector:
-            if log.finished.all():  # also true at once when resuming a finished training
-                break
-            step, drawn, losses = iteration(learner, batch, tc.batch_size)
+        while not learner.log.finished.all():  # at once when resuming a finished training
+            step, drawn, losses = step_learner(learner)
             _evaluate_cells(learner, slices, hooks_of, loggers, next_eval, step)
             if step % tc.log_every == 0 and writers:
                 if drawn is not None:
-                    last_loss, last_q = losses, mean_q(learner.q_net, learner.buffer.stored, drawn)
+                    q = mean_q(learner.q_net, learner.buffer.stored, drawn)
+                    last_loss, last_q = (
+                        of_training_runs(learner, losses),
+                        of_training_runs(learner, q),
+                    )
                 rate = (step - start_step) * runs / (time.perf_counter() - start)
                 log_scalars(learner, loggers, perf_logger, step, last_loss, last_q, rate)
+            if should_drop(learner):  # the finished runs cost nothing from here on
+                learner = compacted(learner)
             if checkpoint is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
                 for writer in writers:  # what was logged up to the checkpoint survives a kill
                     writer.flush()
@@ -142,8 +149,8 @@ def train_pack(
                 last_shown = time.perf_counter()
                 rate = (step - start_step) * runs / (last_shown - start)
                 bar.set_postfix_str(f"{rate:,.0f} run-steps/s", refresh=False)
-                bar.update(log.progress(step) - bar.n)
-        bar.update(log.progress(learner.env_steps) - bar.n)
+                bar.update(learner.log.progress(step) - bar.n)
+        bar.update(learner.log.progress(learner.env_steps) - bar.n)
     if checkpoint is not None:
         save_checkpoint(learner, checkpoint)
     learner.collector.shutdown()
@@ -158,11 +165,12 @@ def _start(pack: Pack, checkpoint: Path | None, resume: bool) -> Learner:
         # recompile limit (8 an env function) after a few env configs and train the later
         # cells eagerly: a cell's numbers would depend on the cells before it in the process.
         torch.compiler.reset()
-    learner = build_learner(pack)
-    if resume:
-        if checkpoint is None:
-            raise ValueError("resume needs a checkpoint path")
-        load_checkpoint(learner, checkpoint)
+    if not resume:
+        return build_learner(pack)
+    if checkpoint is None:
+        raise ValueError("resume needs a checkpoint path")
+    learner = build_learner(pack, checkpoint_runs(checkpoint))  # the runs it still steps
+    load_checkpoint(learner, checkpoint)
     return learner
 
 
@@ -184,7 +192,7 @@ def _evaluate_cells(
         done = int(log.count[sl].min())
         if hooks_of[c] and tc.eval_every and done >= next_eval[c]:
             if not log.finished[sl].all():  # at the end the final hook runs instead
-                nets = learner.deployed(_cell_nets(learner.net, pack, c))
+                nets = learner.deployed(_cell_nets(learner.current(), pack, c))
                 ctx = HookContext(pack.cells[c], nets, step, done, False, loggers[c])
                 values = run_hooks(hooks_of[c], ctx)
                 learner.evaluations[c].append({"env_steps": step, **values})
@@ -249,9 +257,10 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     mark("store")
     if learning:
         learner.explore.step(1)
-    just_done = learner.log.record(batch) | learner.log.stop(step)
+    runs = None if learner.stepping_all else learner.runs
+    just_done = learner.log.record(batch, runs) | learner.log.stop(step)
     if just_done.any():
-        snapshot(learner.final, learner.net, just_done)
+        snapshot(learner.final, learner.net, just_done, learner.runs)
     mark("bookkeeping")
     drawn = losses = None
     per_update = tc.target_update_unit == "update"

@@ -29,6 +29,16 @@ def mean_q(net: nn.Module, stored: torch.Tensor, drawn) -> torch.Tensor:
     return batch_mean(q.gather(-1, sample.get(("agents", "action"))[..., None])[..., 0])
 
 
+def of_training_runs(learner: Learner, values: torch.Tensor) -> torch.Tensor:
+    """``values`` of the runs stepped (``[R'·k]`` or ``[R', k]``) as ``[R, k]`` over the pack's
+    runs, NaN for the runs that have finished (stepped or not: what is logged does not depend
+    on when the finished runs were dropped)."""
+    stepped = values.detach().reshape(len(learner.runs), -1).float().cpu()
+    out = torch.full((learner.pack.runs, stepped.shape[1]), float("nan"))
+    out[learner.runs] = stepped
+    return out.masked_fill_(learner.log.finished[:, None], float("nan"))
+
+
 def log_scalars(
     learner: Learner,
     loggers: Sequence,
@@ -39,8 +49,10 @@ def log_scalars(
     rate: float,
 ) -> None:
     """Log every cell's scalars to its writer (``loggers``, None for a cell not logged) and the
-    throughput to ``perf_logger``; ``losses`` ``[R·N]`` (``[R]`` for a learner with one loss
-    per run) and ``q`` ``[R, N]`` are the last update's (None before the first)."""
+    throughput to ``perf_logger``; ``losses`` ``[R, N]`` (``[R, 1]`` for a learner with one loss
+    per run) and ``q`` ``[R, N]`` are the last update's, NaN for the runs that had finished
+    (:func:`of_training_runs`; None before the first update): a cell's loss and Q are the mean
+    over its runs still training."""
     per_run = learner.log.window_per_run(learner.log_since)
     pack = learner.pack
     for c, (cell, sl, logger) in enumerate(zip(pack.cells, pack.slices(), loggers, strict=True)):
@@ -62,9 +74,11 @@ def log_scalars(
                     if value == value:  # not NaN: the run finished an episode in this window
                         logger.add_scalar(f"runs/{name}/{r:03d}", value, step)
         logger.add_scalar("train/epsilon", float(learner.explore.eps), step)
-        loss = float("nan") if losses is None else float(losses.reshape(pack.runs, -1)[sl].mean())
+        loss = float("nan") if losses is None else float(losses[sl].nanmean())
         logger.add_scalar("train/loss", loss, step)
-        logger.add_scalar("train/q_mean", float("nan") if q is None else float(q[sl].mean()), step)
+        logger.add_scalar(
+            "train/q_mean", float("nan") if q is None else float(q[sl].nanmean()), step
+        )
     learner.log_since = learner.log.count.clone()
     if perf_logger is not None:
         perf_logger.add_scalar("perf/run_steps_per_s", rate, step)

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
 
 from sosrl.envs.registry import make_env
 from sosrl.experiment import ExperimentConfig, episode_env
@@ -17,6 +20,13 @@ from sosrl.rollouts.protocol import greedy_batch, transfer_batches
 from sosrl.rollouts.transfer import TransferBatch
 from sosrl.rundir.evaluate import EvalConfig, sets_to_test
 from sosrl.studies.estimate.calibrate import Calibrator, Compiled
+from sosrl.studies.estimate.spread import (
+    at_runs,
+    per_step_at,
+    smaller_scale_log,
+    steps_to_budget,
+    stretches,
+)
 from sosrl.studies.layout import cell_dir, evaluated, trained
 from sosrl.studies.units import Unit, cell_cost
 from sosrl.trainers.hooks import stock_hooks
@@ -38,11 +48,14 @@ class CellEstimate:
     endings: dict[str, float] = field(default_factory=dict)
     train_s: float = 0.0
     eval_s: float = 0.0
+    spread: Path | None = None
+    """The episode log of a smaller scale that priced the cell run by run (its slowest run's
+    steps in :attr:`steps`), or None (its mean run's)."""
 
     @property
     def mark(self) -> str:
         """``=`` exact (the budget), ``≤`` an upper bound (every episode to its time limit),
-        ``~`` from the calibration's episodes, either way."""
+        ``~`` from the calibration's episodes or a smaller scale's runs, either way."""
         return {"budget": "=", "time limit": "≤", "episodes": "~"}.get(self.basis, "")
 
 
@@ -91,14 +104,23 @@ class Pricer:
         if cal is not None:
             fast = self.cal.speedup([c.config for c in todo]) if tc.compile else Compiled(1, 1, 0)
             acting, update = cal.acting_s / fast.acting, cal.update_s / fast.update
-
-            def stepping(total: int) -> float:
-                updates = updates_between(start, total, tc)
-                return self.slowdown * (max(0, total - start) * acting + updates * update)
-
             fixed = self.slowdown * (cal.build_s + fast.compile_s)
-            per_step = stepping(steps) / max(steps - start, 1)
-            train_s, train_most = fixed + stepping(steps), fixed + stepping(most)
+            runs_steps = self._runs_steps(unit, study_dir, cells[0]) if len(unit) == 1 else None
+            if runs_steps is None:  # every run as the mean run
+                stretch = [(steps, tc.runs)]
+            else:  # run by run, the finished dropped (spread.stretches)
+                stretch, steps = stretches(runs_steps, tc.drop_finished), int(runs_steps.max())
+                one = self.cal.training([replace(cfg, train=replace(tc, runs=1))])[0]
+            train_s, at = fixed, 0
+            for length, stepped in stretch:
+                a, u = acting, update
+                if stepped < tc.runs:  # seconds between the full training's and one run's
+                    a = per_step_at(stepped, tc.runs, acting, one.acting_s / fast.acting)
+                    u = per_step_at(stepped, tc.runs, update, one.update_s / fast.update)
+                train_s += self._stepping(tc, max(at, start), at + int(length), a, u)
+                at += int(length)
+            per_step = (train_s - fixed) / max(steps - start, 1)
+            train_most = fixed + self._stepping(tc, start, most, acting, update)
         for c, e in zip(unit, cells, strict=True):
             if c.id in seen:  # its training's hooks, and the greedy test that ends it
                 hooks = self.hooks(c.config, e)
@@ -114,6 +136,27 @@ class Pricer:
         return TrainingEstimate(
             cells, runs, cfg.n_agents, steps, per_step, train_s, train_most, eval_s, peak
         )  # fmt: skip
+
+    def _stepping(self, tc, first: int, last: int, acting: float, update: float) -> float:
+        """Seconds of env steps ``first + 1 … last`` at ``acting`` seconds each and ``update``
+        seconds an update (:func:`~sosrl.trainers.loop.updates_between` of them)."""
+        updates = updates_between(first, last, tc)
+        return self.slowdown * (max(0, last - first) * acting + updates * update)
+
+    def _runs_steps(self, unit: Unit, study_dir: Path, cell: CellEstimate):
+        """Each run's env steps ``[R]`` from the same cell at a smaller scale of the study
+        (:func:`~sosrl.studies.estimate.spread.smaller_scale_log`), when its budget is
+        episodes; ``cell`` then rests on it (its slowest run's steps). None otherwise."""
+        cfg = unit[0].config
+        if cell.basis not in ("episodes", "time limit"):
+            return None
+        path = smaller_scale_log(study_dir, unit[0].id)
+        if path is None:
+            return None
+        steps = at_runs(steps_to_budget(path, cfg.train.episodes), cfg.train.runs)
+        steps = np.minimum(steps, cell.steps_most).round()
+        cell.steps, cell.basis, cell.spread = int(steps.max()), "episodes", path
+        return steps
 
     def hooks(self, cfg: ExperimentConfig, cell: CellEstimate) -> float:
         """Every call of the stock evaluation hooks (``train.eval_*``) in ``cell``'s training,

@@ -13,10 +13,18 @@ def study_notes(est: StudyEstimate) -> list[str]:
         f"s/step: {cal.steps} env steps timed a training (at most {cal.seconds:g} s), each with "
         f"an update, by the trainer's own loop; {est.threads} thread(s), {est.device}."
     ]
-    if "~" in {e.mark for t in est.trainings for e in t.cells}:
+    cells = [e for t in est.trainings for e in t.cells]
+    if any(e.mark == "~" and e.spread is None for e in cells):
         notes.append(
             "env steps/run '~': train.episodes × the mean length of the calibration's first "
-            "episodes (ε at its start); training lengthens or shortens them, either way."
+            "episodes (ε at its start), the mean run's; training lengthens or shortens them, "
+            "and a cell lasts as long as its slowest run, often several times the mean."
+        )
+    for path in sorted({str(e.spread) for e in cells if e.spread is not None}):
+        notes.append(
+            f"env steps/run '~' of {', '.join(e.id for e in cells if str(e.spread) == path)}: "
+            f"the slowest run's, from {path} (each run's lengths, extended to the budget at "
+            "the mean of its last 250 episodes); priced run by run, finished runs dropped."
         )
     notes += [
         f"compiled ({task}): acting {c.acting:.2f}×, update {c.update:.2f}× as fast, "
