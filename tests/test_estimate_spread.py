@@ -9,7 +9,13 @@ import json
 import numpy as np
 import pytest
 import torch
+import yaml
+from helpers import EASY_STUDY_LAYOUT
 
+from sosrl.bench.calibration import TestTiming, TrainingTiming
+from sosrl.experiment import load_config
+from sosrl.studies.config import load_study
+from sosrl.studies.estimate import Calibrator, StudyEstimate, estimate_study
 from sosrl.studies.estimate.spread import (
     at_runs,
     per_step_at,
@@ -17,7 +23,9 @@ from sosrl.studies.estimate.spread import (
     steps_to_budget,
     stretches,
 )
+from sosrl.studies.estimate.table import format_estimate
 from sosrl.trainers.episodes import EpisodeLog
+from sosrl.trainers.loop import updates_between
 
 
 def _log(path, lengths: list[list[int]], budget: int):
@@ -57,10 +65,10 @@ def test_a_steps_cost_lies_between_one_runs_and_all_runs_linearly():
 
 
 def test_runs_of_another_count_are_drawn_as_their_quantiles():
-    out = at_runs(np.array([1.0, 2.0, 3.0, 4.0]), 8)
-    assert len(out) == 8 and out.min() >= 1.0 and out.max() <= 4.0
-    assert np.all(np.diff(out) >= 0)
-    assert at_runs(np.array([7.0, 7.0]), 3).tolist() == [7.0, 7.0, 7.0]
+    steps = np.array([3.0, 1.0, 4.0, 2.0])
+    assert at_runs(steps, 8).tolist() == [1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.0, 4.0]
+    assert at_runs(steps, 4).tolist() == [1.0, 2.0, 3.0, 4.0]  # the runs themselves
+    assert at_runs(steps, 2).tolist() == [1.0, 3.0]  # the quartiles' values
 
 
 def test_the_smaller_scale_with_the_most_episodes_is_the_one_read(tmp_path):
@@ -75,3 +83,69 @@ def test_the_smaller_scale_with_the_most_episodes_is_the_one_read(tmp_path):
     assert found == tmp_path / "study-medium" / "cells" / "n_agents=5" / "episodes.npz"
     assert smaller_scale_log(paper, "n_agents=3") is None
     assert smaller_scale_log(tmp_path / "elsewhere-paper", "n_agents=5") is None
+
+
+class FixedTimings(Calibrator):
+    """Calibrations of known seconds: an env step of R runs acts in 1 ms + 0.1 ms · R and
+    updates in 0.2 ms · R; a training builds in 1 s; every calibration episode lasts 20 steps;
+    a test step takes 1 ms. What the estimate makes of them is then known exactly."""
+
+    def _train(self, configs, compile=False):
+        runs = sum(c.train.runs for c in configs)
+        lengths, endings = (20.0,) * len(configs), ({"collision": 1.0},) * len(configs)
+        return TrainingTiming(1e-3 + 1e-4 * runs, 2e-4 * runs, 1.0, 0.0, lengths, endings)
+
+    def test(self, task, env_cfg, worlds, agents, hidden, noise, device):
+        return TestTiming(1e-3, 0.0, 0.0, torch.zeros(2, 3))
+
+
+def _spread_study(tmp_path, *overrides: str):
+    source = tmp_path / "spread.yaml"
+    study = {
+        "name": "spread",
+        "base": "box_pushing",
+        "grid": {"n_agents": [2]},
+        "overrides": {
+            **EASY_STUDY_LAYOUT,
+            "env.max_steps": 1000,
+            "train.runs": 4,
+            "train.episodes": 100,
+            **{k: yaml.safe_load(v) for k, v in (o.split("=") for o in overrides)},
+        },
+        "eval": {"noise": [0.1], "team_sizes": [2], "sets": 2, "episodes": 4},
+    }
+    source.write_text(yaml.safe_dump(study))
+    return load_study(str(source))
+
+
+def test_a_cell_is_priced_run_by_run_from_its_smaller_scale_with_finished_runs_dropped(tmp_path):
+    out = tmp_path / "out"
+
+    def estimate(*overrides: str) -> StudyEstimate:
+        study = _spread_study(tmp_path, *overrides)
+        return estimate_study(study, "quick", [], out, calibrator=FixedTimings())
+
+    mean_run = estimate()
+    # The same cell at medium: three runs of 10-step episodes, one of 600-step ones.
+    medium = out / "spread-medium" / "cells" / "n_agents=2"
+    log = _log(medium / "episodes.npz", [[10] * 100] * 3 + [[600] * 100], budget=100)
+    (medium / "summary.json").write_text(json.dumps({}))
+    dropped, stepped = estimate(), estimate("train.drop_finished=0")
+
+    (cell,) = dropped.trainings[0].cells
+    assert cell.spread == log and cell.steps == 60_000 and cell.mark == "~"
+    (mean,) = mean_run.trainings[0].cells
+    assert mean.spread is None and mean.steps == 100 * 20  # the mean calibration episode
+    schedule = load_config("box_pushing").train  # the study keeps its update schedule
+
+    def seconds(first: int, last: int, runs: int) -> float:
+        acting, update = 1e-3 + 1e-4 * runs, 2e-4 * runs
+        return (last - first) * acting + updates_between(first, last, schedule) * update
+
+    # 3 of 4 runs finish by the first look (5,000 steps): one run from there to 60,000.
+    assert dropped.trainings[0].train_s == pytest.approx(
+        1.0 + seconds(0, 5_000, 4) + seconds(5_000, 60_000, 1)
+    )
+    assert stepped.trainings[0].train_s == pytest.approx(1.0 + seconds(0, 60_000, 4))
+    assert mean_run.trainings[0].train_s == pytest.approx(1.0 + seconds(0, 2_000, 4))
+    assert str(log) in format_estimate(dropped)

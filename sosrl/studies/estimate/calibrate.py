@@ -120,6 +120,7 @@ def calibration_config(cfg: ExperimentConfig, episodes: int, compile=False, ever
         **dict(compile=compile, env_steps=0, learning_starts=0, learn_every=every, eval_every=0),
         **dict(greedy_max_steps=0, log_every=500, checkpoint_every=10_000, eval_team_sizes=()),
         **dict(eval_video=False, out_dir="", name="", episodes=episodes, log_per_run=True),
+        **dict(drop_finished=0.0),
     }
     names = {f.name for f in dataclasses.fields(cfg.train)}
     train = dataclasses.replace(cfg.train, **{k: v for k, v in values.items() if k in names})

@@ -56,9 +56,10 @@ def steps_to_budget(path: Path, episodes: int) -> np.ndarray:
 
 
 def at_runs(steps: np.ndarray, runs: int) -> np.ndarray:
-    """``steps`` of another number of runs as ``runs`` runs: their quantiles at
-    ``(i + ½) / runs``, sorted."""
-    return np.quantile(steps, (np.arange(runs) + 0.5) / runs)
+    """``steps`` of another number of runs as ``runs`` runs, sorted: run ``i`` takes the
+    ``(i + ½) / runs`` quantile, a value of ``steps`` itself (as many runs give ``steps``
+    sorted; as many or more keep its slowest)."""
+    return np.quantile(steps, (np.arange(runs) + 0.5) / runs, method="inverted_cdf")
 
 
 def stretches(steps: np.ndarray, share: float, every: int = CHECK_EVERY) -> list[tuple[float, int]]:
