@@ -85,6 +85,18 @@ def test_dropping_finished_runs_changes_no_result(learner, monkeypatch):
         assert len(every.evaluations) >= 2
 
 
+def test_dropping_finished_self_assembly_runs_changes_no_result(monkeypatch):
+    # The torch twin's worlds, whose state has more parts than box-pushing's.
+    small = ["n_agents=2", "env.max_steps=60", "train.runs=4", "train.episodes=3"]
+    small += ["train.batch_size=4", "train.hidden=[8]"]
+    every = train(load_config("self_assembly", [*small, "train.drop_finished=0"]))
+    dropped, sizes = _train_counting_drops(
+        monkeypatch, load_config("self_assembly", [*small, EAGER])
+    )
+    assert sizes, "no run was dropped"
+    _assert_same_training(every, dropped)
+
+
 @needs_compiler
 @pytest.mark.slow
 def test_dropping_finished_runs_changes_a_compiled_result_by_float_rounding_at_most(monkeypatch):
