@@ -137,8 +137,9 @@ class TrainConfig:
     """Stop stepping the runs that have played their episodes once no more than this share of
     the runs stepped is still training (0: step every run to the end): the unfinished go on
     in a learner of their own (:mod:`sosrl.trainers.compact`), exactly as they would have, and a
-    finished run costs nothing more. Changes no result; at most a few rebuilds (and, with
-    ``compile``, compilations) a training."""
+    finished run costs nothing more. Changes no eager result (a compiled one to float rounding);
+    at most a few rebuilds (and, with ``compile``, compilations) a training, looked for every
+    5,000 env steps."""
     out_dir: str = "runs"
     """Folder in which each training gets its own run directory."""
     name: str = ""

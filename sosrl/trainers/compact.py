@@ -14,7 +14,9 @@ evaluations keep all runs.
 Every random draw of a run is a function of its own seed and a count (:mod:`sosrl.streams`), and
 every operation of a step is elementwise over runs or batched per network, so each remaining run
 goes on exactly as it would have among all of them: on CPU the result is bit-identical to the
-training that steps every run to the end (tests hold it, eager and compiled).
+training that steps every run to the end (tests hold it). Compiled (``train.compile``), it is
+the same to float rounding only: the kernels TorchInductor generates for fewer runs may sum in
+another order (docs/performance.md, "Finished runs dropped").
 
 Which rows of the state are a run's is read from the state itself (:func:`take_runs`): the
 learner of ``R'`` runs is built first, and a tensor whose size along one dimension is ``m·R``

@@ -10,7 +10,8 @@ weights elementwise, and ``HardUpdate`` copies every network into its target eve
 ``target_update`` env steps (or updates). Runs share no data: see the tests for the proof.
 Once at most ``train.drop_finished`` of the runs stepped have episodes left, the finished ones
 stop being stepped: the others go on in a learner of their own
-(:mod:`~sosrl.trainers.compact`), exactly as they would have.
+(:mod:`~sosrl.trainers.compact`), exactly as they would have (eager; compiled, to float
+rounding).
 The other learners of SPEC §1 (``train.learner``: VDN, QMIX, one network shared by a run's
 agents) run through the same loop; :mod:`~sosrl.trainers.learners` says what each trains.
 
