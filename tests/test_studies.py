@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +116,39 @@ def test_the_same_study_resumes_under_another_spelling_of_out(study, monkeypatch
     assert main(["study", cfg, "--out", f"./{study_dir.parent.name}/.", "--no-progress"]) == 0
     assert "holds another config" not in capsys.readouterr().err
     assert nets.stat().st_mtime_ns == before  # nothing trained again
+
+
+def test_report_beside_sets_each_cell_beside_the_other_studys_and_refuses_a_non_study(
+    study, tmp_path, capsys
+):
+    import shutil
+
+    _, study_dir = study
+    other = shutil.copytree(study_dir, tmp_path / "other" / study_dir.name)
+    summary = other / "cells" / "n_agents=2" / "summary.json"
+    data = json.loads(summary.read_text())
+    data["greedy"]["score_per_run"] = [100.0, 0.0]  # the other study's two runs: 50 ± 50
+    summary.write_text(json.dumps(data))
+    shutil.rmtree(other / "cells" / "n_agents=3" / "eval")  # a cell the other has not finished
+    apart = shutil.copytree(other, tmp_path / "apart" / study_dir.name)
+    for name in ("n_agents=2", "n_agents=3"):  # the same study, but no cell of these names
+        (apart / "cells" / name).rename(apart / "cells" / name.replace("=", "=1"))
+    for bad, why in ((tmp_path, "no study.yaml"), (apart, "shares no finished cell")):
+        assert main(["report", str(study_dir), "--beside", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert "error: --beside: " in err and why in err and str(bad) in err
+    assert not (study_dir / "report").exists()  # refused before anything was written
+    assert main(["report", str(study_dir), "--beside", str(other)]) == 0
+    rows = {r["cell"]: r for r in json.loads((study_dir / "report" / "beside.json").read_text())}
+    mine = {r["cell"]: r for r in json.loads((study_dir / "report" / "cells.json").read_text())}
+    two, three = rows["n_agents=2"], rows["n_agents=3"]
+    assert (two["other_greedy_score"], two["other_greedy_sem"]) == (50.0, 50.0)
+    assert two["difference"] == mine["n_agents=2"]["greedy_score"] - 50.0
+    assert three["other_runs"] == 0 and math.isnan(three["other_greedy_score"])
+    assert (study_dir / "report" / "quality_beside.png").stat().st_size > 0
+    text = (study_dir / "report" / "report.md").read_text()
+    assert text.index("## Beside") < text.index("## Figures")
+    assert "| n_agents=2 | 0.1 |" in text  # the noise test at the trained size, both studies
 
 
 def test_a_broken_evaluation_table_is_named_by_the_report(study, capsys):

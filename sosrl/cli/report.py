@@ -24,9 +24,17 @@ def add_parser(sub: argparse._SubParsersAction, name: str) -> None:
         help="report only the cells with one of these values of a grid key (repeatable), "
         "into STUDY_DIR/report-KEY=V1,V2: e.g. --only variant=full,text",
     )
+    p.add_argument(
+        "--beside",
+        metavar="OTHER_DIR",
+        type=Path,
+        help="set each cell beside the cell of the same name in another study directory "
+        "(e.g. the same study at another scale): greedy scores and their difference ± SEM, "
+        "the noise tests at the trained size, the magic team sizes and one figure",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    out = make_report(Path(args.study_dir), args.only)
+    out = make_report(Path(args.study_dir), args.only, args.beside)
     print(f"report: {out / 'report.md'}")
     return 0

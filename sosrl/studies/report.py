@@ -23,6 +23,7 @@ are :mod:`sosrl.statistics`'.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,15 +33,19 @@ from sosrl.files import atomic_write, make_folder, write_json, write_table, writ
 from sosrl.rundir.layout import TRAJECTORY
 from sosrl.statistics import best_sizes, final_mean, magic_team_size, standard_error
 from sosrl.studies import ablation, figures
+from sosrl.studies import beside as side
 from sosrl.studies.cells import CellData, read_study
 
 
-def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
+def make_report(study_dir: Path, only: Sequence[str] = (), beside: Path | None = None) -> Path:
     """Write figures, tables and ``report.md`` into ``study_dir/report``; returns that folder.
 
     ``only``: ``KEY=V1,V2,...`` selections (:func:`parse_only`): the report of the cells with
     one of those values of each key named, into ``study_dir/report-KEY=V1,V2,...`` (e.g.
-    ``variant=full,text``: two variants of an ablation side by side)."""
+    ``variant=full,text``: two variants of an ablation side by side). ``beside``: another
+    study directory whose cells of the same names are set beside these
+    (:mod:`~sosrl.studies.beside`: ``beside.csv``, ``beside_noise.csv``, a figure and a
+    section of ``report.md``), e.g. the same study at another scale."""
     record, cells = read_study(study_dir)
     grid = ablation.ablation_grid(record)  # None unless the grid has named variants
     chosen = parse_only(only, cells)
@@ -49,6 +54,7 @@ def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
         grid = {k: tuple(v for v in vs if _chosen({k: v}, chosen)) for k, vs in grid.items()}
         # the variants in the study's order, not the folders'
         cells = ablation.in_variant_order(cells, grid[ablation.VARIANT])
+    other = None if beside is None else side.read_other(beside, cells)  # refused before writing
     out = study_dir / "-".join(["report", *only])
     make_folder(out)
     rows = cell_rows(cells)
@@ -62,7 +68,12 @@ def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
         atomic_write(out / TRAJECTORY, lambda f: f.write(picture))
         trajectory = (TRAJECTORY, f"Greedy trajectory ({best.id})")
     tb = study_dir / "tb" / (out.name if only else "")
-    shown = _save_figures(tb, out, draw(cells, rows, transfer, magic), trajectory)
+    drawn = draw(cells, rows, transfer, magic)
+    beside_lines: list[str] = []
+    if other is not None:
+        beside_lines, figure = _beside(out, record, cells, rows, transfer, magic, beside, other)
+        drawn = itertools.chain(drawn, [figure] if figure[2] is not None else [])
+    shown = _save_figures(tb, out, drawn, trajectory)
     write_table(rows, out / "cells")
     if transfer:
         write_table(transfer, out / "transfer")
@@ -73,8 +84,40 @@ def make_report(study_dir: Path, only: Sequence[str] = ()) -> Path:
     text = markdown(
         record, rows, transfer, magic, shown, no_sets, ablation.markdown(table, shown_groups)
     )
+    if beside_lines:
+        head, figures_at, tail = text.partition("\n## Figures\n")
+        text = "\n".join([head, *beside_lines, ""]) + figures_at + tail
     write_text(out / "report.md", text)
     return out
+
+
+def _beside(
+    out: Path,
+    record: dict,
+    cells: Sequence[CellData],
+    rows: Sequence[dict],
+    transfer: Sequence[dict],
+    magic: dict[str, dict],
+    other_dir: Path,
+    other: tuple[dict, list[CellData]],
+) -> tuple[list[str], tuple[str, str, Any]]:
+    """Write ``beside.csv`` and ``beside_noise.csv`` into ``out``; returns report.md's section
+    and the figure ``(file name, caption, Figure or None)`` of the study beside ``other``."""
+    other_record, others = other
+    names = (side.name_of(record), side.name_of(other_record))
+    if names[0] == names[1]:  # two studies at one scale: their folders tell them apart
+        names = (out.parent.resolve().name, other_dir.resolve().name)
+    if names[0] == names[1]:
+        names = ("this", "other")
+    other_rows = cell_rows(others)
+    scores = side.score_rows(rows, other_rows)
+    noise = side.noise_rows(transfer, transfer_rows(others))
+    write_table(scores, out / "beside")
+    if noise:
+        write_table(noise, out / "beside_noise")
+    lines = side.markdown(names, other_dir, scores, noise, (magic, magic_sizes(others)))
+    fig = side.quality_figure(cells, rows, others, other_rows, names)
+    return lines, (side.FIGURE, f"Quality of knowledge beside {names[1]}", fig)
 
 
 def parse_only(only: Sequence[str], cells: Sequence[CellData]) -> dict[str, set[str]]:
