@@ -277,6 +277,25 @@ def test_a_stale_lease_is_taken_over(tmp_path):
     lease.release()
 
 
+def test_a_lease_taken_over_says_whose_it_was_and_how_long_it_was_held(tmp_path):
+    clock = FakeClock()
+    lease = Lease(tmp_path, stale_after=3600, clock=clock)
+    assert lease.try_acquire() and lease.abandoned is None  # a free lease: nobody's before
+    lease.release()
+    # A killed holder of this host that took the lease at 1,000 s and beat last at 1,060 s.
+    dead = plant(tmp_path, host=socket.gethostname(), pid=ended_pid(), start=1000.0)
+    os.utime(tmp_path / LEASE, (1060.0, 1060.0))
+    lease = Lease(tmp_path, stale_after=3600, clock=clock)
+    assert lease.try_acquire()
+    held_by, seconds = lease.abandoned
+    assert held_by == dead and seconds == pytest.approx(60.0)
+    lease.release()
+    (tmp_path / LEASE).write_text("host: vm\npid: 1")  # cut short: nobody to name
+    lease = Lease(tmp_path, stale_after=0.5, poll=0.25, clock=clock)
+    assert lease.acquire(timeout=5) and lease.abandoned is None
+    lease.release()
+
+
 def tries_at_once(waiters: list[Lease]) -> list[bool | None]:
     """Each waiter's ``try_acquire()``, all started together: threads released by a barrier."""
     start = threading.Barrier(len(waiters), timeout=30)

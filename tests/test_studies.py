@@ -108,6 +108,43 @@ def test_rerun_skips_finished_cells_and_resumes_missing_work(study, capsys):
     assert (study_dir / "cells" / "n_agents=3" / "eval" / "results.json").is_file()
 
 
+def test_a_cells_seconds_count_every_sitting_killed_failed_and_last(study, monkeypatch, capsys):
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    import sosrl.studies.task as task
+    from sosrl.studies.lease import LEASE, Holder
+
+    cfg, study_dir = study
+    run = study_dir / "cells" / "n_agents=3"
+    (run / "eval" / "results.json").unlink()  # work left: the evaluation
+    # A task killed after 60 s: its lease left behind, stale (its process has ended).
+    gone = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              check=True, capture_output=True).stdout)  # fmt: skip
+    host = socket.gethostname()
+    (run / LEASE).write_text(Holder(host, gone, "", "theirs", 1000.0, 120.0).text())
+    os.utime(run / LEASE, (1060.0, 1060.0))
+
+    # The next task fails in the evaluation.
+    def broken(*args, **kwargs):
+        raise RuntimeError("evaluation broke")
+
+    monkeypatch.setattr(task, "evaluate_run", broken)
+    assert main(["study", cfg, "--out", str(study_dir.parent), "--no-progress"]) != 0
+    capsys.readouterr()
+    monkeypatch.undo()
+    assert main(["study", cfg, "--out", str(study_dir.parent), "--no-progress"]) == 0
+    record = yaml.safe_load((run / "task.yaml").read_text())
+    killed, failed = record["earlier_sittings"]
+    assert (killed["pid"], killed["ended"], killed["seconds"]) == (gone, "abandoned", 60.0)
+    assert failed["ended"] == "failed" and failed["pid"] == os.getpid()
+    total = 60.0 + failed["seconds"] + record["this_sitting"]
+    assert record["seconds"] == pytest.approx(total, abs=2e-3)
+    assert not (run / "sittings.yaml").exists()  # task.yaml holds them now
+
+
 def test_the_same_study_resumes_under_another_spelling_of_out(study, monkeypatch, capsys):
     cfg, study_dir = study
     nets = study_dir / "cells" / "n_agents=2" / "networks.pt"

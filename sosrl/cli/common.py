@@ -13,7 +13,13 @@ from sosrl.config import ConfigError, check_device
 from sosrl.experiment import ExperimentConfig, load_config
 from sosrl.files import check_folder
 from sosrl.rundir.layout import CONFIG, EVAL, OUTPUTS, PACK_RECORD
-from sosrl.studies.layout import CELL_VALUES, ERROR_RECORD, STUDY_RECORD, TASK_RECORD
+from sosrl.studies.layout import (
+    CELL_VALUES,
+    ERROR_RECORD,
+    SITTINGS_RECORD,
+    STUDY_RECORD,
+    TASK_RECORD,
+)
 from sosrl.studies.lease import LEASE
 
 DEFAULT_PRESET = "box_pushing"
@@ -73,6 +79,7 @@ def output_path(value: str, field: str, suffix: str, force: bool = False) -> Pat
 
 RUN_FILES = frozenset(
     {*OUTPUTS, CONFIG, PACK_RECORD, STUDY_RECORD, CELL_VALUES, TASK_RECORD, ERROR_RECORD, LEASE}
+    | {SITTINGS_RECORD}
 )
 """The files sosrl keeps in a run, pack or study directory."""
 

@@ -6,7 +6,10 @@ As :mod:`sosrl.rundir.layout` is for one run, this module is for a study (docs/s
       study.yaml                  the study, scale and overrides it was started with
       cells/<cell id>/            each cell's run directory (sosrl.rundir), with
         cell.yaml                   its grid values,
-        task.yaml                   where and in how many seconds its last task worked on it,
+        task.yaml                   where its last task worked on it, and its seconds of work
+                                    in all sittings,
+        sittings.yaml               the work of tasks that stopped before the cell was done
+                                    (gone once task.yaml holds it),
         error.txt                   the traceback of its last failed task (gone once done),
         cell.lock                   the lease of the task on it (sosrl.studies.lease)
       packs/pack-<hash>/          the training of cells trained as one: pack.yaml, checkpoint
@@ -45,7 +48,11 @@ PACKS = "packs"
 CELL_VALUES = "cell.yaml"
 """In each cell's run directory: the cell's grid values."""
 TASK_RECORD = "task.yaml"
-"""In a cell's run directory: where and in how many seconds its last task worked on it."""
+"""In a cell's run directory: where its last task worked on it, and the seconds of work that
+the cell took in all, over every sitting."""
+SITTINGS_RECORD = "sittings.yaml"
+"""In a cell's run directory: the work of each task that stopped before the cell was done
+(killed, or failed), for the next task's ``task.yaml``."""
 ERROR_RECORD = "error.txt"
 """In a cell's run directory: the traceback of its last failed task (gone once it is done)."""
 
@@ -115,14 +122,42 @@ def greedy_score(run_dir: Path) -> float:
 
 
 def write_task_record(run_dir: Path, host: str, pid: int, seconds: float, resumed: bool) -> None:
-    """Record the task that worked on the cell: its host and process, its seconds of work on
-    this cell, and whether it resumed from a checkpoint."""
-    record = {"host": host, "pid": pid, "seconds": round(seconds, 3), "resumed": resumed}
-    write_text(run_dir / TASK_RECORD, yaml.safe_dump(record))
+    """Record the task that finished the cell: its host and process, the seconds of work the
+    cell took (this task's and every earlier sitting's, :func:`add_sitting`), whether it
+    resumed from a checkpoint, and the earlier sittings themselves."""
+    earlier = sittings(run_dir)
+    total = seconds + sum(s["seconds"] for s in earlier)
+    record: dict[str, Any] = {"host": host, "pid": pid, "seconds": round(total, 3)}
+    record |= {"resumed": resumed, "this_sitting": round(seconds, 3)}
+    if earlier:
+        record["earlier_sittings"] = earlier
+    write_text(run_dir / TASK_RECORD, yaml.safe_dump(record, sort_keys=False))
+    (run_dir / SITTINGS_RECORD).unlink(missing_ok=True)
+
+
+def add_sitting(run_dir: Path, host: str, pid: int, seconds: float, ended: str) -> None:
+    """Record the work of a task that stopped before the cell was done: its host, process,
+    seconds of work on the cell, and how it ended (``"abandoned"``: its lease went stale and
+    was taken over; ``"failed"``: it raised)."""
+    entry = {"host": host, "pid": pid, "seconds": round(seconds, 3), "ended": ended}
+    write_text(run_dir / SITTINGS_RECORD, yaml.safe_dump([*sittings(run_dir), entry]))
+
+
+def sittings(run_dir: Path) -> list[dict[str, Any]]:
+    """The earlier sittings recorded by :func:`add_sitting` (none when there is no record or
+    it cannot be read: a cell's cost is then counted short, never refused)."""
+    try:
+        entries = yaml.safe_load((run_dir / SITTINGS_RECORD).read_text())
+    except (OSError, yaml.YAMLError):
+        return []
+    if not isinstance(entries, list):
+        return []
+    return [e for e in entries if isinstance(e, dict) and isinstance(e.get("seconds"), int | float)]
 
 
 def task_seconds(run_dir: Path) -> float:
-    """The seconds of training a finished cell took (``task.yaml``; 0 without)."""
+    """The seconds of work a finished cell took, over all its sittings (``task.yaml``; 0
+    without)."""
     try:
         return float(yaml.safe_load((run_dir / TASK_RECORD).read_text())["seconds"])
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):

@@ -133,6 +133,15 @@ def _seen(path: Path) -> tuple | None:
     return text, stat.st_mtime_ns, stat.st_size
 
 
+def _held(observed: tuple) -> tuple[Holder, float] | None:
+    """The holder of a lease file as ``observed`` (:func:`_seen`) and how long it held it:
+    from its taking to the file's last heartbeat (None when the file is no lease)."""
+    holder = _parse(observed[0])
+    if holder is None:
+        return None
+    return holder, max(0.0, observed[1] / 1e9 - holder.start)
+
+
 def _proc_start(pid: int) -> str:
     """A process's start time in clock ticks since boot, '' where there is no /proc."""
     try:
@@ -204,6 +213,10 @@ class Lease:
         self.token = uuid.uuid4().hex
         self.lost = False
         """Set when the heartbeat found the lease gone or another's: it was taken over."""
+        self.abandoned: tuple[Holder, float] | None = None
+        """After taking over a stale lease: its holder and the seconds it held the lease, from
+        its taking to its last heartbeat (up to a heartbeat's interval short of the holder's
+        work; the holder's clock for both ends). None when the lease was free or unreadable."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -271,7 +284,10 @@ class Lease:
             if _seen(self.path) != seen.get("judged"):
                 return False  # it beat, or another took over meanwhile
             self.path.unlink(missing_ok=True)
-            return self._create()  # False: a task that found no lease at all came first
+            if not self._create():
+                return False  # a task that found no lease at all came first
+            self.abandoned = _held(seen["judged"])
+            return True
         finally:
             guard.unlink(missing_ok=True)
 

@@ -36,6 +36,7 @@ from sosrl.studies.config import Cell
 from sosrl.studies.layout import (
     ERROR_RECORD,
     STUDY_RECORD,
+    add_sitting,
     cell_dir,
     cell_state,
     evaluated,
@@ -103,7 +104,12 @@ class Failure:
 
 def run_unit(task: UnitTask) -> UnitResult:
     """Train ``task``'s unit (resuming from its checkpoint when there is one) and evaluate its
-    cells, skipping what is done already; every cell's lease is held meanwhile."""
+    cells, skipping what is done already; every cell's lease is held meanwhile.
+
+    Each cell's ``task.yaml`` counts the seconds of every sitting that worked on it: a task
+    that raises records its own work first (``sittings.yaml``), and one that finds a lease
+    abandoned by a killed task records the killed task's (to its last heartbeat). A pack's
+    seconds are shared by its cells in proportion to their work."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # a worker has no display
     torch.set_num_threads(task.threads)
     study_dir = Path(task.study_dir)
@@ -113,23 +119,30 @@ def run_unit(task: UnitTask) -> UnitResult:
             "on a file system that the driver and every worker share"
         )
     dirs = [cell_dir(study_dir, c.id) for c in task.cells]
+    host, pid = socket.gethostname(), os.getpid()
     with ExitStack() as held:
         # Leases in the order of the cells' ids, by every task alike: no two tasks can each
         # hold a lease the other waits for.
-        leases = []
+        leases = {}
         for run_dir in sorted(dirs):
             make_folder(run_dir)
-            leases.append(held.enter_context(Lease(run_dir, stale_after=task.stale_after)))
+            leases[run_dir] = held.enter_context(Lease(run_dir, stale_after=task.stale_after))
         started = time.perf_counter()  # the work, not the wait for a lease
         worked = [cell_state(d) != "done" for d in dirs]
-        todo = [c for c, d in zip(task.cells, dirs, strict=True) if not trained(d)]
-        resumed = _train(study_dir, todo, task.progress) if todo else False
-        for run_dir in dirs:
-            if not evaluated(run_dir):
-                rows = evaluate_run(run_dir, task.eval)
-                make_folder(run_dir / EVAL)
-                write_table(rows, run_dir / EVAL / EVAL_TABLE)
-        lost = [lease.path.parent.name for lease in leases if lease.lost]
+        shares = _shares(task.cells, worked)
+        for run_dir, share in zip(dirs, shares, strict=True):
+            if share and leases[run_dir].abandoned is not None:
+                before, seconds = leases[run_dir].abandoned
+                add_sitting(run_dir, before.host, before.pid, seconds * share, "abandoned")
+        try:
+            resumed = _work(study_dir, task, dirs)
+        except BaseException:
+            seconds = time.perf_counter() - started
+            for run_dir, share in zip(dirs, shares, strict=True):
+                if share:
+                    add_sitting(run_dir, host, pid, seconds * share, "failed")
+            raise
+        lost = [lease.path.parent.name for lease in leases.values() if lease.lost]
     cells = tuple(
         CellResult(c.id, greedy_score(d), get_task(c.config.task).score_name, w)
         for c, d, w in zip(task.cells, dirs, worked, strict=True)
@@ -137,14 +150,31 @@ def run_unit(task: UnitTask) -> UnitResult:
     for run_dir in dirs:
         (run_dir / ERROR_RECORD).unlink(missing_ok=True)
     seconds = time.perf_counter() - started
-    result = UnitResult(cells, socket.gethostname(), os.getpid(), seconds, resumed, tuple(lost))
-    if any(worked):
-        total = sum(cell_cost(c) for c, w in zip(task.cells, worked, strict=True) if w)
-        for cell, run_dir, w in zip(task.cells, dirs, worked, strict=True):
-            if w:  # a pack's time, shared by its cells in proportion to their work
-                share = seconds * cell_cost(cell) / max(total, 1)
-                write_task_record(run_dir, result.host, result.pid, share, resumed)
+    result = UnitResult(cells, host, pid, seconds, resumed, tuple(lost))
+    for run_dir, share in zip(dirs, shares, strict=True):
+        if share:
+            write_task_record(run_dir, host, pid, seconds * share, resumed)
     return result
+
+
+def _shares(cells: tuple[Cell, ...], worked: list[bool]) -> list[float]:
+    """Each cell's share of a task's seconds: in proportion to its work among the cells the
+    task works on (0 for a cell done already)."""
+    total = sum(cell_cost(c) for c, w in zip(cells, worked, strict=True) if w)
+    return [cell_cost(c) / max(total, 1) if w else 0.0 for c, w in zip(cells, worked, strict=True)]
+
+
+def _work(study_dir: Path, task: UnitTask, dirs: list[Path]) -> bool:
+    """Train what is untrained of the unit and evaluate what is unevaluated; True when the
+    training resumed from a checkpoint."""
+    todo = [c for c, d in zip(task.cells, dirs, strict=True) if not trained(d)]
+    resumed = _train(study_dir, todo, task.progress) if todo else False
+    for run_dir in dirs:
+        if not evaluated(run_dir):
+            rows = evaluate_run(run_dir, task.eval)
+            make_folder(run_dir / EVAL)
+            write_table(rows, run_dir / EVAL / EVAL_TABLE)
+    return resumed
 
 
 def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
