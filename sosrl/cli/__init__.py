@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from sosrl import __version__
+from sosrl.allocator import keep_freed_memory
 from sosrl.cli import bench, compare, doctor, evaluate, play, render, report, study, train
 from sosrl.errors import InputError, WriteError
 
@@ -59,6 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse(argv)
     args.argv = argv  # as typed, for the records that name their command (bench JSON)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # no storage-size chatter
+    keep_freed_memory()  # a step's freed tensors serve the next (sosrl.allocator)
     try:
         return COMMANDS[args.command].run(args) or 0
     except InputError as err:  # the user's to fix: one line; anything else is a bug

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from sosrl.allocator import keep_freed_memory
 from sosrl.envs.registry import get_task
 from sosrl.errors import InputError
 from sosrl.files import make_folder, write_table
@@ -112,6 +113,7 @@ def run_unit(task: UnitTask) -> UnitResult:
     seconds are shared by its cells in proportion to their work."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # a worker has no display
     torch.set_num_threads(task.threads)
+    keep_freed_memory()  # Dask's workers start with glibc's thresholds fixed low (allocator)
     study_dir = Path(task.study_dir)
     if not (study_dir / STUDY_RECORD).is_file():  # a worker that joined after the probe
         raise InputError(
