@@ -42,6 +42,8 @@ TABLES = [
     "transfer.csv",
     "transfer.json",
     "magic_team_size.json",
+    "cost.csv",
+    "cost.json",
     "report.md",
 ]
 
@@ -89,6 +91,13 @@ def test_tiny_study_produces_every_table_and_figure(study):
     text = (report / "report.md").read_text()
     assert "Magic team size" in text and "| n_agents=2 |" in text and "transfer_heatmap.png" in text
     assert "## Transfer" in text
+    # Each cell's cost, trained and tested in one sitting: both phases within its seconds.
+    record = yaml.safe_load((study_dir / "cells" / "n_agents=2" / "task.yaml").read_text())
+    assert record["training"] > 0 and record["tests"] > 0
+    assert record["training"] + record["tests"] <= record["seconds"]
+    cost = {r["cell"]: r for r in json.loads((report / "cost.json").read_text())}
+    assert cost["n_agents=2"]["training"] == pytest.approx(record["training"], abs=0.05)
+    assert cost["n_agents=2"]["sittings"] == 1 and "## Cost" in text
     assert yaml.safe_load((study_dir / "cells" / "n_agents=2" / "cell.yaml").read_text()) == {
         "n_agents": 2
     }
@@ -140,6 +149,8 @@ def test_a_cells_seconds_count_every_sitting_killed_failed_and_last(study, monke
     killed, failed = record["earlier_sittings"]
     assert (killed["pid"], killed["ended"], killed["seconds"]) == (gone, "abandoned", 60.0)
     assert failed["ended"] == "failed" and failed["pid"] == os.getpid()
+    assert failed["training"] == 0.0 and "tests" in failed  # it broke in the tests
+    assert record["training"] == 0.0 and record["tests"] > 0.0  # trained before; tested now
     total = 60.0 + failed["seconds"] + record["this_sitting"]
     assert record["seconds"] == pytest.approx(total, abs=2e-3)
     assert not (run / "sittings.yaml").exists()  # task.yaml holds them now

@@ -121,26 +121,53 @@ def greedy_score(run_dir: Path) -> float:
     return float(read_eval_table(run_dir)[0]["score_mean"])
 
 
-def write_task_record(run_dir: Path, host: str, pid: int, seconds: float, resumed: bool) -> None:
+PHASES = ("training", "tests")
+"""The phases of a task's work a cell's records split its seconds into: the unit's training
+(the greedy test that ends it included) and the study's tests of the cell."""
+
+
+def write_task_record(
+    run_dir: Path,
+    host: str,
+    pid: int,
+    seconds: float,
+    resumed: bool,
+    phases: dict[str, float] | None = None,
+) -> None:
     """Record the task that finished the cell: its host and process, the seconds of work the
     cell took (this task's and every earlier sitting's, :func:`add_sitting`), whether it
-    resumed from a checkpoint, and the earlier sittings themselves."""
+    resumed from a checkpoint, this task's seconds in each of :data:`PHASES`, and the earlier
+    sittings themselves."""
     earlier = sittings(run_dir)
     total = seconds + sum(s["seconds"] for s in earlier)
     record: dict[str, Any] = {"host": host, "pid": pid, "seconds": round(total, 3)}
-    record |= {"resumed": resumed, "this_sitting": round(seconds, 3)}
+    record |= {"resumed": resumed, "this_sitting": round(seconds, 3), **_rounded(phases)}
     if earlier:
         record["earlier_sittings"] = earlier
     write_text(run_dir / TASK_RECORD, yaml.safe_dump(record, sort_keys=False))
     (run_dir / SITTINGS_RECORD).unlink(missing_ok=True)
 
 
-def add_sitting(run_dir: Path, host: str, pid: int, seconds: float, ended: str) -> None:
+def add_sitting(
+    run_dir: Path,
+    host: str,
+    pid: int,
+    seconds: float,
+    ended: str,
+    phases: dict[str, float] | None = None,
+) -> None:
     """Record the work of a task that stopped before the cell was done: its host, process,
-    seconds of work on the cell, and how it ended (``"abandoned"``: its lease went stale and
-    was taken over; ``"failed"``: it raised)."""
+    seconds of work on the cell, how it ended (``"abandoned"``: its lease went stale and was
+    taken over, its phases unknown; ``"failed"``: it raised) and, where known, its seconds in
+    each of :data:`PHASES`."""
     entry = {"host": host, "pid": pid, "seconds": round(seconds, 3), "ended": ended}
-    write_text(run_dir / SITTINGS_RECORD, yaml.safe_dump([*sittings(run_dir), entry]))
+    write_text(
+        run_dir / SITTINGS_RECORD, yaml.safe_dump([*sittings(run_dir), entry | _rounded(phases)])
+    )
+
+
+def _rounded(phases: dict[str, float] | None) -> dict[str, float]:
+    return {k: round(float(phases[k]), 3) for k in PHASES if k in phases} if phases else {}
 
 
 def sittings(run_dir: Path) -> list[dict[str, Any]]:

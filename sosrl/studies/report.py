@@ -14,7 +14,9 @@ Figures (SPEC §5, :mod:`sosrl.studies.figures`), each drawn when the study's gr
 * ``transfer_heatmap.png`` — the #Tr × #Ts matrix of transfer scores;
 * ``trajectory.png`` — the motion trace of a successful greedy episode (best cell).
 
-Tables: ``cells.csv`` (and ``.json``), ``transfer.csv`` (and ``.json``), ``magic_team_size.json``,
+Tables: ``cells.csv`` (and ``.json``), ``transfer.csv`` (and ``.json``), ``cost.csv`` (and
+``.json``: each cell's seconds over its sittings by phase, :mod:`sosrl.studies.cost`),
+``magic_team_size.json``,
 ``ablation.csv`` (and ``.json``) where the grid has the key ``variant``
 (:mod:`sosrl.studies.ablation`); then ``report.md`` laying it all out. Every file is written
 atomically; the figures also go to the study's TensorBoard (``STUDY_DIR/tb``). The statistics
@@ -32,7 +34,7 @@ from sosrl.config import ConfigError
 from sosrl.files import atomic_write, make_folder, write_json, write_table, write_text
 from sosrl.rundir.layout import TRAJECTORY
 from sosrl.statistics import best_sizes, final_mean, magic_team_size, standard_error
-from sosrl.studies import ablation, figures
+from sosrl.studies import ablation, cost, figures
 from sosrl.studies import beside as side
 from sosrl.studies.cells import CellData, read_study
 
@@ -78,15 +80,18 @@ def make_report(study_dir: Path, only: Sequence[str] = (), beside: Path | None =
     if transfer:
         write_table(transfer, out / "transfer")
     write_json(out / "magic_team_size.json", magic)
+    costs = cost.cost_rows(cells)
+    write_table(costs, out / "cost")
     if table:
         write_table(table, out / "ablation")
     no_sets = [c.id for c in cells if not any(r["test"] == "transfer" for r in c.rows)]
     text = markdown(
         record, rows, transfer, magic, shown, no_sets, ablation.markdown(table, shown_groups)
     )
-    if beside_lines:
+    sections = [*beside_lines, *cost.markdown(costs)]  # after the tables, before the figures
+    if sections:
         head, figures_at, tail = text.partition("\n## Figures\n")
-        text = "\n".join([head, *beside_lines, ""]) + figures_at + tail
+        text = "\n".join([head, *sections, ""]) + figures_at + tail
     write_text(out / "report.md", text)
     return out
 
@@ -332,7 +337,7 @@ def markdown(
     lines += ["", "## Figures", ""]
     for name, title in shown:
         lines += [f"### {title}", "", f"![{title}]({name})", ""]
-    tables = "`cells.csv`, `transfer.csv` (and `.json`), `magic_team_size.json`"
+    tables = "`cells.csv`, `transfer.csv`, `cost.csv` (and `.json`), `magic_team_size.json`"
     if ablation_lines:
         tables += ", `ablation.csv` (and `.json`)"
     lines += [f"Tables: {tables}.", ""]

@@ -14,7 +14,8 @@ from __future__ import annotations
 import os
 import socket
 import time
-from contextlib import ExitStack
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,7 @@ from sosrl.rundir.training import train_runs
 from sosrl.studies.config import Cell
 from sosrl.studies.layout import (
     ERROR_RECORD,
+    PHASES,
     STUDY_RECORD,
     add_sitting,
     cell_dir,
@@ -136,13 +138,14 @@ def run_unit(task: UnitTask) -> UnitResult:
             if share and leases[run_dir].abandoned is not None:
                 before, seconds = leases[run_dir].abandoned
                 add_sitting(run_dir, before.host, before.pid, seconds * share, "abandoned")
+        phases = Phases()
         try:
-            resumed = _work(study_dir, task, dirs)
+            resumed = _work(study_dir, task, dirs, phases)
         except BaseException:
             seconds = time.perf_counter() - started
             for run_dir, share in zip(dirs, shares, strict=True):
                 if share:
-                    add_sitting(run_dir, host, pid, seconds * share, "failed")
+                    add_sitting(run_dir, host, pid, seconds * share, "failed", phases.share(share))
             raise
         lost = [lease.path.parent.name for lease in leases.values() if lease.lost]
     cells = tuple(
@@ -155,8 +158,29 @@ def run_unit(task: UnitTask) -> UnitResult:
     result = UnitResult(cells, host, pid, seconds, resumed, tuple(lost))
     for run_dir, share in zip(dirs, shares, strict=True):
         if share:
-            write_task_record(run_dir, host, pid, seconds * share, resumed)
+            write_task_record(run_dir, host, pid, seconds * share, resumed, phases.share(share))
     return result
+
+
+class Phases:
+    """A task's seconds in each phase of its work (``layout.PHASES``), each counted when the
+    phase ends or breaks off."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PHASES, 0.0)
+
+    @contextmanager
+    def timing(self, phase: str) -> Iterator[None]:
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[phase] += time.perf_counter() - started
+
+    def share(self, share: float) -> dict[str, float]:
+        """A cell's part of them: ``share`` of each, as of the task's seconds in all
+        (:func:`_shares`)."""
+        return {phase: seconds * share for phase, seconds in self.seconds.items()}
 
 
 def _shares(cells: tuple[Cell, ...], worked: list[bool]) -> list[float]:
@@ -166,16 +190,20 @@ def _shares(cells: tuple[Cell, ...], worked: list[bool]) -> list[float]:
     return [cell_cost(c) / max(total, 1) if w else 0.0 for c, w in zip(cells, worked, strict=True)]
 
 
-def _work(study_dir: Path, task: UnitTask, dirs: list[Path]) -> bool:
-    """Train what is untrained of the unit and evaluate what is unevaluated; True when the
-    training resumed from a checkpoint."""
+def _work(study_dir: Path, task: UnitTask, dirs: list[Path], phases: Phases) -> bool:
+    """Train what is untrained of the unit and evaluate what is unevaluated, each timed into
+    ``phases``; True when the training resumed from a checkpoint."""
     todo = [c for c, d in zip(task.cells, dirs, strict=True) if not trained(d)]
-    resumed = _train(study_dir, todo, task.progress) if todo else False
+    resumed = False
+    if todo:
+        with phases.timing("training"):
+            resumed = _train(study_dir, todo, task.progress)
     for run_dir in dirs:
         if not evaluated(run_dir):
-            rows = evaluate_run(run_dir, task.eval)
-            make_folder(run_dir / EVAL)
-            write_table(rows, run_dir / EVAL / EVAL_TABLE)
+            with phases.timing("tests"):
+                rows = evaluate_run(run_dir, task.eval)
+                make_folder(run_dir / EVAL)
+                write_table(rows, run_dir / EVAL / EVAL_TABLE)
     return resumed
 
 
