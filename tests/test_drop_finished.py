@@ -208,3 +208,39 @@ def test_drop_finished_zero_never_drops_and_bad_values_are_refused():
     learner.collector.shutdown()
     with pytest.raises(Exception, match="drop_finished"):
         _config("train.drop_finished=1")
+
+
+def test_throughput_counts_the_runs_stepped_and_restarts_its_window(monkeypatch):
+    from sosrl.trainers import scalars
+
+    now = iter([0.0, 2.0, 5.0, 5.0])  # start, the first window's end, the second's, overall
+    monkeypatch.setattr(scalars.time, "perf_counter", lambda: next(now))
+    speed = scalars.Throughput()
+    for runs in (4, 4, 4, 4):  # 4 env steps of 4 runs in 2 s
+        speed.step(runs)
+    assert speed.window() == {"run_steps_per_s": 8.0, "ms_per_env_step": 500.0}
+    for runs in (2, 1, 1):  # dropped to 2, then 1: 4 run-steps in 3 s
+        speed.step(runs)
+    assert speed.window() == {"run_steps_per_s": 4.0 / 3.0, "ms_per_env_step": 1000.0}
+    assert speed.overall() == 20.0 / 5.0
+
+
+def test_a_training_logs_the_runs_it_steps_and_its_speed_after_dropping_runs(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from sosrl.cli import main
+
+    argv = ["train", *SMALL, EAGER, "train.log_every=10", f"train.out_dir={tmp_path}"]
+    assert main([*argv, "train.name=drop", "--no-progress"]) == 0
+    events = EventAccumulator(str(tmp_path / "drop" / "tb"))
+    events.Reload()
+    stepped = [e.value for e in events.Scalars("perf/runs_stepped")]
+    rate = [e.value for e in events.Scalars("perf/run_steps_per_s")]
+    ms = [e.value for e in events.Scalars("perf/ms_per_env_step")]
+    assert stepped[0] == 4 and stepped[-1] < 4  # runs were dropped, and it says so
+    assert sorted(stepped, reverse=True) == stepped
+    for i, (r, m) in enumerate(zip(rate, ms, strict=True)):
+        # run-steps/s × s an env step: the mean runs stepped over the window, between the
+        # runs stepped at its start and at its end; never all 4 once runs have been dropped.
+        mean = r * m / 1e3
+        assert stepped[i] * (1 - 1e-4) <= mean <= stepped[max(i - 1, 0)] * (1 + 1e-4), i

@@ -41,7 +41,7 @@ from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.hooks import EvalHook, HookContext, run_hooks, stock_hooks
 from sosrl.trainers.learner import Learner, build_learner, snapshot
 from sosrl.trainers.pack import Pack
-from sosrl.trainers.scalars import log_scalars, mean_q, of_training_runs
+from sosrl.trainers.scalars import Throughput, log_scalars, mean_q, of_training_runs
 
 
 @dataclass
@@ -117,7 +117,7 @@ def train_pack(
     perf_logger = pack_logger if pack_logger is not None else loggers[0]
     learner = _start(pack, checkpoint, resume)
     runs = pack.runs
-    start, start_step, last_shown = time.perf_counter(), learner.env_steps, 0.0
+    speed, last_shown = Throughput(), 0.0
     last_loss = last_q = None
     every = tc.eval_every or 1
     # Each cell's evaluations come when its own slowest run has done the next multiple of
@@ -133,6 +133,7 @@ def train_pack(
     with bar:
         while not learner.log.finished.all():  # at once when resuming a finished training
             step, drawn, losses = step_learner(learner)
+            speed.step(len(learner.runs))
             _evaluate_cells(learner, slices, hooks_of, loggers, next_eval, step)
             if step % tc.log_every == 0 and writers:
                 if drawn is not None:
@@ -141,8 +142,8 @@ def train_pack(
                         of_training_runs(learner, losses),
                         of_training_runs(learner, q),
                     )
-                rate = (step - start_step) * runs / (time.perf_counter() - start)
-                log_scalars(learner, loggers, perf_logger, step, last_loss, last_q, rate)
+                rates = speed.window()
+                log_scalars(learner, loggers, perf_logger, step, last_loss, last_q, rates)
             if should_drop(learner):  # the finished runs cost nothing from here on
                 learner = compacted(learner)
             if checkpoint is not None and tc.checkpoint_every and step % tc.checkpoint_every == 0:
@@ -151,8 +152,7 @@ def train_pack(
                 save_checkpoint(learner, checkpoint)
             if not bar.disable and time.perf_counter() - last_shown > 0.5:
                 last_shown = time.perf_counter()
-                rate = (step - start_step) * runs / (last_shown - start)
-                bar.set_postfix_str(f"{rate:,.0f} run-steps/s", refresh=False)
+                bar.set_postfix_str(f"{speed.overall():,.0f} run-steps/s", refresh=False)
                 bar.update(learner.log.progress(step) - bar.n)
         bar.update(learner.log.progress(learner.env_steps) - bar.n)
     if checkpoint is not None:

@@ -3,12 +3,15 @@
 Each cell's writer gets the across-run mean ± SEM of the episodes its runs finished since the
 last write (return, each reward term, length, success and collision rates), each run's return
 and reward terms (``runs/<metric>/<run>``, with ``train.log_per_run``), ε, the mean loss and
-the mean Q of its networks. The training's throughput (``perf/run_steps_per_s``) is logged once,
-to the pack's own writer.
+the mean Q of its networks. The training's throughput over the same window is logged once, to
+the pack's own writer (:class:`Throughput`): run-steps a second counting the runs stepped
+(``perf/run_steps_per_s``), milliseconds an env step (``perf/ms_per_env_step``) and the runs
+stepped (``perf/runs_stepped``, fewer once finished runs are dropped).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import torch
@@ -18,6 +21,37 @@ from sosrl.statistics import standard_error
 from sosrl.trainers.components import batch_mean
 from sosrl.trainers.learner import Learner
 from sosrl.trainers.replay import gather_rows, unpack_transitions
+
+
+class Throughput:
+    """A training's speed since the last time it was read: env steps and run-steps (the runs
+    stepped at each env step, summed), and their seconds."""
+
+    def __init__(self) -> None:
+        self.env_steps, self.run_steps, self.since = 0, 0, time.perf_counter()
+        self.total_run_steps, self.started = 0, self.since
+
+    def step(self, runs_stepped: int) -> None:
+        """Count one env step of ``runs_stepped`` runs."""
+        self.env_steps += 1
+        self.run_steps += runs_stepped
+        self.total_run_steps += runs_stepped
+
+    def window(self) -> dict[str, float]:
+        """Run-steps a second and ms an env step since the last call (or the start), and the
+        window starts again."""
+        now = time.perf_counter()
+        seconds = max(now - self.since, 1e-9)
+        rates = {
+            "run_steps_per_s": self.run_steps / seconds,
+            "ms_per_env_step": 1e3 * seconds / max(self.env_steps, 1),
+        }
+        self.env_steps, self.run_steps, self.since = 0, 0, now
+        return rates
+
+    def overall(self) -> float:
+        """Run-steps a second since the start (the progress bar's)."""
+        return self.total_run_steps / max(time.perf_counter() - self.started, 1e-9)
 
 
 @torch.no_grad()
@@ -46,13 +80,13 @@ def log_scalars(
     step: int,
     losses: torch.Tensor | None,
     q: torch.Tensor | None,
-    rate: float,
+    rates: dict[str, float],
 ) -> None:
     """Log every cell's scalars to its writer (``loggers``, None for a cell not logged) and the
-    throughput to ``perf_logger``; ``losses`` ``[R, N]`` (``[R, 1]`` for a learner with one loss
-    per run) and ``q`` ``[R, N]`` are the last update's, NaN for the runs that had finished
-    (:func:`of_training_runs`; None before the first update): a cell's loss and Q are the mean
-    over its runs still training."""
+    throughput ``rates`` (:meth:`Throughput.window`) to ``perf_logger``; ``losses`` ``[R, N]``
+    (``[R, 1]`` for a learner with one loss per run) and ``q`` ``[R, N]`` are the last
+    update's, NaN for the runs that had finished (:func:`of_training_runs`; None before the
+    first update): a cell's loss and Q are the mean over its runs still training."""
     per_run = learner.log.window_per_run(learner.log_since)
     pack = learner.pack
     for c, (cell, sl, logger) in enumerate(zip(pack.cells, pack.slices(), loggers, strict=True)):
@@ -81,4 +115,6 @@ def log_scalars(
         )
     learner.log_since = learner.log.count.clone()
     if perf_logger is not None:
-        perf_logger.add_scalar("perf/run_steps_per_s", rate, step)
+        for name, value in rates.items():
+            perf_logger.add_scalar(f"perf/{name}", value, step)
+        perf_logger.add_scalar("perf/runs_stepped", len(learner.runs), step)
