@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from helpers import EASY_LAYOUT, assert_packed_as_alone
+from helpers import EASY_LAYOUT, assert_packed_as_alone, needs_compiler
 
 from sosrl.cli import main
 from sosrl.config import ConfigError
@@ -139,6 +139,16 @@ def test_heavy_boxes_of_several_thresholds_train_as_one_each_as_if_alone(tmp_pat
     td.set(("agents", "action"), torch.full((2, 2), 2))
     moved = env.step(td)["next", "info", "box_pose"] - start
     assert moved[0].abs().sum() > 9 and torch.equal(moved[1], torch.zeros(3))
+
+
+@pytest.mark.slow  # three compiled trainings, about a minute
+@needs_compiler
+def test_compiled_cells_train_packed_as_they_do_alone_to_the_bit(tmp_path):
+    # 5 runs alone, 10 packed: sizes that are no multiple of a vector's width either way, where
+    # a kernel generated for one size could round otherwise than one for the other.
+    argv = ["train", *SMALL, "train.runs=5", "train.episodes=10", "train.compile=true"]
+    argv += [f"train.out_dir={tmp_path}", "--no-progress"]
+    assert_packed_as_alone(argv, "env.w_f", (0, 10), tmp_path)
 
 
 def _scalars(tb) -> dict[str, list[tuple[int, str]]]:
