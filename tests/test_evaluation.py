@@ -1,5 +1,6 @@
 """Evaluation (SPEC §4): deployment rule, noise, scores, determinism, sosrl eval."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -187,6 +188,39 @@ def test_sosrl_eval_writes_tables(trained_run, tmp_path, capsys):
     assert main(["eval", str(trained_run), "--device", "gpu", "--out", "x"]) == 2
     assert "--device: must be cpu, cuda or cuda:<index>" in capsys.readouterr().err
     assert not (trained_run / "x").exists()
+
+
+@pytest.mark.parametrize("select", ["successful", "best"])
+def test_an_interrupted_evaluation_goes_on_from_its_known_rows_to_the_same_rows(
+    trained_run, monkeypatch, select
+):
+    from sosrl.rundir import evaluate
+
+    spec = evaluate.EvalConfig(noise=(0.0, 0.3), team_sizes=(1, 2, 3), sets=2, episodes=4)
+    spec = dataclasses.replace(spec, select=select)
+    whole = evaluate.evaluate_run(trained_run, spec, seed=5)
+    recorded = []
+
+    def stop_after_two(row):
+        recorded.append(row)
+        if len(recorded) == 2:
+            raise KeyboardInterrupt  # killed mid-way
+
+    with pytest.raises(KeyboardInterrupt):
+        evaluate.evaluate_run(trained_run, spec, seed=5, progress=stop_after_two)
+    played, real = [], evaluate.transfer_tests
+
+    def counted(cfg, networks, runs, sizes, noise, *args):
+        played.extend((p, n) for p in noise for n in sizes)
+        return real(cfg, networks, runs, sizes, noise, *args)
+
+    monkeypatch.setattr(evaluate, "transfer_tests", counted)
+    again = evaluate.evaluate_run(trained_run, spec, seed=5, known=json.loads(json.dumps(recorded)))
+    assert again == whole
+    if select == "successful":  # the two settings recorded are not played again
+        assert played == [(0.0, 3), (0.3, 1), (0.3, 2), (0.3, 3)]
+    else:  # a size's rows come together: #Ts = 1 (both levels) is known, 2 and 3 are played
+        assert sorted(played) == [(0.0, 2), (0.0, 3), (0.3, 2), (0.3, 3)]
 
 
 def test_sosrl_eval_refuses_a_run_directory_whose_files_disagree(trained_run, tmp_path, capsys):

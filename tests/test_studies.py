@@ -156,6 +156,41 @@ def test_a_cells_seconds_count_every_sitting_killed_failed_and_last(study, monke
     assert not (run / "sittings.yaml").exists()  # task.yaml holds them now
 
 
+def test_a_cells_tests_stopped_mid_way_go_on_from_the_last_setting_played(
+    study, monkeypatch, capsys
+):
+    import sosrl.rundir.evaluate as evaluate
+
+    cfg, study_dir = study
+    run = study_dir / "cells" / "n_agents=3"
+    results = run / "eval" / "results.json"
+    before = json.loads(results.read_text())
+    results.unlink()  # its tests to play again: three settings (p = 0.1, #Ts = 1, 2, 3)
+    played, real = [], evaluate.transfer_tests
+
+    def killed_at_the_second(cfg, networks, runs, sizes, noise, *args):
+        if len(played) == 1:
+            raise KeyboardInterrupt  # the task killed in its second setting
+        played.append(sizes[0])
+        return real(cfg, networks, runs, sizes, noise, *args)
+
+    monkeypatch.setattr(evaluate, "transfer_tests", killed_at_the_second)
+    assert main(["study", cfg, "--out", str(study_dir.parent), "--no-progress"]) != 0
+    assert json.loads((run / "eval" / "partial.json").read_text())["rows"][0]["tested"] == 1
+    played.clear()
+
+    def counted(cfg, networks, runs, sizes, noise, *args):
+        played.append(sizes[0])
+        return real(cfg, networks, runs, sizes, noise, *args)
+
+    monkeypatch.setattr(evaluate, "transfer_tests", counted)
+    assert main(["study", cfg, "--out", str(study_dir.parent), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert played == [2, 3]  # #Ts = 1 was not played again
+    assert json.loads(results.read_text()) == before  # the same rows as in one sitting
+    assert not (run / "eval" / "partial.json").exists()
+
+
 def test_the_same_study_resumes_under_another_spelling_of_out(study, monkeypatch, capsys):
     cfg, study_dir = study
     nets = study_dir / "cells" / "n_agents=2" / "networks.pt"

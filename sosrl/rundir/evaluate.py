@@ -141,29 +141,45 @@ def evaluate_run(
     seed: int = 0,
     device: str = "cpu",
     progress: Progress | None = None,
+    known: Sequence[dict[str, Any]] = (),
 ) -> list[dict[str, Any]]:
     """All table rows for ``run_dir`` under ``spec`` (see the module docstring): the greedy row,
-    then one transfer row per (noise level, test team size), noise levels outer."""
+    then one transfer row per (noise level, test team size), noise levels outer.
+
+    ``known``: transfer rows an interrupted evaluation of the same run, ``spec`` and ``seed``
+    gave (what ``progress`` was called with). Their settings are not played again (with
+    ``select="best"``, a test team size whose every noise level is known); each setting draws
+    from ``seed`` alone, so the rows are the same as those of an uninterrupted evaluation."""
     spec.validate()
     cfg, networks, summary = read_run(run_dir)
     spec.check_team_sizes(cfg)
     rows = [greedy_row(cfg, summary)]
     sizes: Sequence[int] = spec.team_sizes or (cfg.n_agents,)
+    done = {_setting(r): r for r in known if r.get("test") == "transfer"}
     if spec.select == "best":
-        return rows + _best_rows(cfg, networks, spec, sizes, seed, device, progress)
+        return rows + _best_rows(cfg, networks, spec, sizes, seed, device, progress, done)
     success = torch.from_numpy(greedy_success(summary))
     gen = torch.Generator().manual_seed(seed)
     runs = network_sets(cfg.task, success, spec.sets, gen)
     if not runs:
         return rows  # no successful run to transfer from
-    played = transfer_tests(
-        cfg, networks, runs, sizes, spec.noise, spec.episodes, spec.max_steps, seed, device
-    )
-    for result in played:
-        rows.append({"test": "transfer", **result.row()})
-        if progress is not None:
-            progress(rows[-1])
+    for p in spec.noise:
+        for n_test in sizes:
+            if (float(p), n_test) in done:
+                rows.append(done[float(p), n_test])
+                continue
+            (result,) = transfer_tests(
+                cfg, networks, runs, [n_test], [p], spec.episodes, spec.max_steps, seed, device
+            )
+            rows.append({"test": "transfer", **result.row()})
+            if progress is not None:
+                progress(rows[-1])
     return rows
+
+
+def _setting(row: dict[str, Any]) -> tuple[float, int]:
+    """A transfer row's setting: (noise level, test team size)."""
+    return float(row["noise"]), int(row["tested"])
 
 
 def _best_rows(
@@ -174,13 +190,18 @@ def _best_rows(
     seed: int,
     device: str,
     progress: Progress | None,
+    done: dict[tuple[float, int], dict[str, Any]],
 ) -> list[dict[str, Any]]:
     """``select="best"``: every run tested once per (noise level, #Ts); per #Ts the best
     ``min(sets, R)`` runs by :func:`~sosrl.rollouts.transfer.best_runs` on those scores; the
-    rows over the kept runs, noise levels outer. The authors' code, not SPEC §4's draw."""
+    rows over the kept runs, noise levels outer. The authors' code, not SPEC §4's draw. A #Ts
+    whose rows at every noise level are ``done`` is not played again."""
     every_run = list(range(sets_to_test(spec, networks.n_runs)))
     kept: dict[tuple[int, int], dict[str, Any]] = {}  # rows by (noise index, size index)
     for j, n_test in enumerate(sizes):
+        if all((float(p), n_test) in done for p in spec.noise):
+            kept |= {(i, j): done[float(p), n_test] for i, p in enumerate(spec.noise)}
+            continue
         results = list(
             transfer_tests(
                 cfg,

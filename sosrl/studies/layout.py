@@ -20,14 +20,16 @@ spelling a name.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from sosrl.experiment import ExperimentConfig
-from sosrl.files import write_text
+from sosrl.files import write_json, write_text
 from sosrl.rundir.layout import (
     CHECKPOINT,
     CONFIG,
@@ -53,6 +55,9 @@ the cell took in all, over every sitting."""
 SITTINGS_RECORD = "sittings.yaml"
 """In a cell's run directory: the work of each task that stopped before the cell was done
 (killed, or failed), for the next task's ``task.yaml``."""
+PARTIAL_EVAL = "partial.json"
+"""In a cell's ``eval/`` folder while its tests are played: the spec, the seed and the rows
+played so far, so that tests stopped mid-way go on where they stopped (gone once done)."""
 ERROR_RECORD = "error.txt"
 """In a cell's run directory: the traceback of its last failed task (gone once it is done)."""
 
@@ -180,6 +185,24 @@ def sittings(run_dir: Path) -> list[dict[str, Any]]:
     if not isinstance(entries, list):
         return []
     return [e for e in entries if isinstance(e, dict) and isinstance(e.get("seconds"), int | float)]
+
+
+def save_partial_eval(path: Path, spec: Any, seed: int, rows: Sequence[dict[str, Any]]) -> None:
+    """Record the test rows played so far (:data:`PARTIAL_EVAL`) under ``spec`` and ``seed``."""
+    write_json(path, {"spec": asdict(spec), "seed": seed, "rows": list(rows)})
+
+
+def partial_eval(path: Path, spec: Any, seed: int) -> list[dict[str, Any]]:
+    """The rows an interrupted evaluation recorded at ``path`` under the same ``spec`` and
+    ``seed``; none when there is no record, it cannot be read, or it was made under others
+    (they would be other rows)."""
+    try:
+        record = json.loads(path.read_text())
+        same = record["spec"] == json.loads(json.dumps(asdict(spec))) and record["seed"] == seed
+        rows = record["rows"] if same else []
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [r for r in rows if isinstance(r, dict)] if isinstance(rows, list) else []
 
 
 def task_seconds(run_dir: Path) -> float:

@@ -37,6 +37,7 @@ from sosrl.rundir.training import train_runs
 from sosrl.studies.config import Cell
 from sosrl.studies.layout import (
     ERROR_RECORD,
+    PARTIAL_EVAL,
     PHASES,
     STUDY_RECORD,
     add_sitting,
@@ -44,7 +45,9 @@ from sosrl.studies.layout import (
     cell_state,
     evaluated,
     greedy_score,
+    partial_eval,
     record_pack,
+    save_partial_eval,
     trained,
     write_task_record,
 )
@@ -201,10 +204,24 @@ def _work(study_dir: Path, task: UnitTask, dirs: list[Path], phases: Phases) -> 
     for run_dir in dirs:
         if not evaluated(run_dir):
             with phases.timing("tests"):
-                rows = evaluate_run(run_dir, task.eval)
-                make_folder(run_dir / EVAL)
-                write_table(rows, run_dir / EVAL / EVAL_TABLE)
+                _evaluate(run_dir, task.eval)
     return resumed
+
+
+def _evaluate(run_dir: Path, spec: EvalConfig, seed: int = 0) -> None:
+    """The study's tests of a trained cell, each setting's rows recorded as it is played
+    (``PARTIAL_EVAL``): tests stopped mid-way go on from the last setting played."""
+    make_folder(run_dir / EVAL)
+    partial = run_dir / EVAL / PARTIAL_EVAL
+    played = partial_eval(partial, spec, seed)
+
+    def record(row: dict) -> None:
+        played.append(row)
+        save_partial_eval(partial, spec, seed, played)
+
+    rows = evaluate_run(run_dir, spec, seed, progress=record, known=list(played))
+    write_table(rows, run_dir / EVAL / EVAL_TABLE)
+    partial.unlink(missing_ok=True)
 
 
 def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
