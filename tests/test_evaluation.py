@@ -196,7 +196,9 @@ def test_an_interrupted_evaluation_goes_on_from_its_known_rows_to_the_same_rows(
 ):
     from sosrl.rundir import evaluate
 
-    spec = evaluate.EvalConfig(noise=(0.0, 0.3), team_sizes=(1, 2, 3), sets=2, episodes=4)
+    spec = evaluate.EvalConfig(
+        noise=(0.0, 0.3), team_sizes=(1, 2, 3), sets=2, episodes=4, max_steps=40
+    )
     spec = dataclasses.replace(spec, select=select)
     whole = evaluate.evaluate_run(trained_run, spec, seed=5)
     recorded = []
