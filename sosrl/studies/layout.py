@@ -20,6 +20,7 @@ spelling a name.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -35,6 +36,7 @@ from sosrl.rundir.layout import (
     CONFIG,
     EVAL,
     EVAL_TABLE,
+    NETWORKS,
     PACK_RECORD,
     SUMMARY,
     write_pack_record,
@@ -187,22 +189,31 @@ def sittings(run_dir: Path) -> list[dict[str, Any]]:
     return [e for e in entries if isinstance(e, dict) and isinstance(e.get("seconds"), int | float)]
 
 
-def save_partial_eval(path: Path, spec: Any, seed: int, rows: Sequence[dict[str, Any]]) -> None:
-    """Record the test rows played so far (:data:`PARTIAL_EVAL`) under ``spec`` and ``seed``."""
-    write_json(path, {"spec": asdict(spec), "seed": seed, "rows": list(rows)})
+def save_partial_eval(run_dir: Path, spec: Any, seed: int, rows: Sequence[dict[str, Any]]) -> None:
+    """Record the test rows of ``run_dir`` played so far (``eval/``:data:`PARTIAL_EVAL`) under
+    ``spec``, ``seed`` and the cell's networks (their file's digest)."""
+    record = {"spec": asdict(spec), "seed": seed, "networks": _digest(run_dir / NETWORKS)}
+    write_json(run_dir / EVAL / PARTIAL_EVAL, {**record, "rows": list(rows)})
 
 
-def partial_eval(path: Path, spec: Any, seed: int) -> list[dict[str, Any]]:
-    """The rows an interrupted evaluation recorded at ``path`` under the same ``spec`` and
-    ``seed``; none when there is no record, it cannot be read, or it was made under others
-    (they would be other rows)."""
+def partial_eval(run_dir: Path, spec: Any, seed: int) -> list[dict[str, Any]]:
+    """The rows an interrupted evaluation of ``run_dir`` recorded under the same ``spec``,
+    ``seed`` and networks; none when there is no record, it cannot be read, or it was made
+    under others (they would be other rows)."""
     try:
-        record = json.loads(path.read_text())
+        record = json.loads((run_dir / EVAL / PARTIAL_EVAL).read_text())
         same = record["spec"] == json.loads(json.dumps(asdict(spec))) and record["seed"] == seed
+        same = same and record["networks"] == _digest(run_dir / NETWORKS)
         rows = record["rows"] if same else []
     except (OSError, ValueError, KeyError, TypeError):
         return []
-    return [r for r in rows if isinstance(r, dict)] if isinstance(rows, list) else []
+    if not isinstance(rows, list):
+        return []
+    return [r for r in rows if isinstance(r, dict) and {"test", "noise", "tested"} <= r.keys()]
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def task_seconds(run_dir: Path) -> float:

@@ -212,16 +212,15 @@ def _evaluate(run_dir: Path, spec: EvalConfig, seed: int = 0) -> None:
     """The study's tests of a trained cell, each setting's rows recorded as it is played
     (``PARTIAL_EVAL``): tests stopped mid-way go on from the last setting played."""
     make_folder(run_dir / EVAL)
-    partial = run_dir / EVAL / PARTIAL_EVAL
-    played = partial_eval(partial, spec, seed)
+    played = partial_eval(run_dir, spec, seed)
 
     def record(row: dict) -> None:
         played.append(row)
-        save_partial_eval(partial, spec, seed, played)
+        save_partial_eval(run_dir, spec, seed, played)
 
     rows = evaluate_run(run_dir, spec, seed, progress=record, known=list(played))
     write_table(rows, run_dir / EVAL / EVAL_TABLE)
-    partial.unlink(missing_ok=True)
+    (run_dir / EVAL / PARTIAL_EVAL).unlink(missing_ok=True)
 
 
 def _train(study_dir: Path, cells: list[Cell], progress: bool) -> bool:
