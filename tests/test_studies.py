@@ -230,7 +230,9 @@ def test_report_beside_sets_each_cell_beside_the_other_studys_and_refuses_a_non_
     assert three["other_runs"] == 0 and math.isnan(three["other_greedy_score"])
     assert (study_dir / "report" / "quality_beside.png").stat().st_size > 0
     text = (study_dir / "report" / "report.md").read_text()
-    assert text.index("## Beside") < text.index("## Figures")
+    assert text.index("## Beside") < text.index("## Cost") < text.index("## Figures")
+    for heading in ("## Beside", "## Cost", "## Figures"):  # a table before it is ended
+        assert f"\n\n{heading}" in text, heading
     assert "| n_agents=2 | 0.1 |" in text  # the noise test at the trained size, both studies
 
 

@@ -88,10 +88,12 @@ def make_report(study_dir: Path, only: Sequence[str] = (), beside: Path | None =
     text = markdown(
         record, rows, transfer, magic, shown, no_sets, ablation.markdown(table, shown_groups)
     )
-    sections = [*beside_lines, *cost.markdown(costs)]  # after the tables, before the figures
+    # After the tables, before the figures; each section after a blank line, as Markdown
+    # needs to end a table before a heading.
+    sections = [lines for lines in (beside_lines, cost.markdown(costs)) if lines]
     if sections:
         head, figures_at, tail = text.partition("\n## Figures\n")
-        text = "\n".join([head, *sections, ""]) + figures_at + tail
+        text = "\n".join([head, *(line for s in sections for line in (*s, ""))]) + figures_at + tail
     write_text(out / "report.md", text)
     return out
 
