@@ -238,7 +238,48 @@ def test_a_side_by_side_timing_runs_beside_other_trainings():
     calibrator = Calibrator(steps=40, seconds=2.0)
     factor = calibrator.side_by_side([cfg], 2, 1)
     assert 1.0 <= factor < 10 and calibrator.side == factor
+    assert calibrator.side_alone is not None and min(calibrator.side_alone) > 0
     assert calibrator.side_by_side([cfg], 2, 1) == factor  # measured once
+
+
+def test_the_side_by_side_factor_is_against_timings_alone_just_before_and_after(monkeypatch):
+    """The machine drifts: the factor sets the timing beside others against the mean of two
+    timings alone that bracket it, never against the cached calibration from earlier."""
+    import sosrl.studies.estimate.calibrate as calibrate
+    from sosrl.bench.calibration import TrainingTiming
+
+    cfg = load_config("box_pushing", ["train.runs=2", "n_agents=2", "train.learn_every=2"])
+    order: list[str] = []
+
+    def timing(acting: float, update: float) -> TrainingTiming:
+        return TrainingTiming(acting, update, 0.0, 0.0, (None,), ({},))
+
+    alone = iter([timing(1.0, 2.0), timing(3.0, 2.0)])  # 2.0 and 4.0 s an env step (every 2)
+    monkeypatch.setattr(
+        Calibrator,
+        "_train",
+        lambda self, configs, compile=False: order.append("alone") or next(alone),
+    )
+
+    def fake_beside(run, cells, others, threads):
+        order.append(f"beside {others}")
+        assert cells[0].train.learn_every == 2  # the others train on the cell's own schedule
+        return timing(5.0, 4.0)  # 7.0 s an env step
+
+    monkeypatch.setattr(calibrate, "beside", fake_beside)
+    calibrator = Calibrator()
+    calibrator.trainings["cached"] = timing(100.0, 100.0)  # an earlier timing: not used
+    assert calibrator.side_by_side([cfg], 3, 1) == pytest.approx(7.0 / 3.0)
+    assert order == ["alone", "beside 2", "alone"]
+    assert calibrator.side_alone == (2.0, 4.0)
+    assert calibrator.side_by_side([cfg], 3, 1) == pytest.approx(7.0 / 3.0)  # measured once
+    assert order == ["alone", "beside 2", "alone"]
+    # Never below 1: a timing beside others that came out faster is noise.
+    fast = Calibrator()
+    alone = iter([timing(5.0, 4.0), timing(5.0, 4.0)])
+    monkeypatch.setattr(calibrate, "beside", lambda *a: timing(1.0, 2.0))
+    assert fast.side_by_side([cfg], 2, 1) == 1.0
+    assert Calibrator().side_by_side([cfg], 1, 1) == 1.0  # alone: nothing to time
 
 
 def test_estimate_and_status_together_are_refused(estimated, capsys):

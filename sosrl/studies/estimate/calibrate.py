@@ -49,6 +49,9 @@ class Calibrator:
         self.trainings: dict[Any, TrainingTiming] = {}
         self.tests: dict[Any, TestTiming] = {}
         self.compiled: dict[str, Compiled] = {}
+        self.side_alone: tuple[float, float] | None = None
+        """Seconds an env step alone, just before and just after the timing beside others
+        (None: not measured)."""
         self.spent = 0.0
 
     def _once(self, store: dict, key: Any, make: Callable[[], Any]) -> Any:
@@ -86,16 +89,24 @@ class Calibrator:
     def side_by_side(self, configs: Sequence[ExperimentConfig], workers: int, threads: int):
         """How much slower a training of ``configs`` steps while ``workers − 1`` processes of
         ``threads`` threads train it beside it on its own schedule (a local cluster), its env
-        step weighed as that schedule mixes acting and updates; measured once, at least 1."""
+        step weighed as that schedule mixes acting and updates; measured once, at least 1.
+
+        The timing beside the others is bracketed by two timings alone, just before and just
+        after, and set against their mean: this machine's speed drifts by tens of percent
+        over minutes, so a timing alone from earlier in the estimate would put that drift into
+        the factor (1.00× and 1.38× on one study, docs/studies.md, "Wall time")."""
         if self.side is None and workers > 1:
             self.note(f"timing a training beside {workers - 1} other(s)")
-            alone, every = self.training(configs)[0], configs[0].train.learn_every
+            every = configs[0].train.learn_every
             cells = [calibration_config(c, 10 * (self.steps + 100), every=every) for c in configs]
             started = time.perf_counter()
+            before = self._train(configs)
             loaded = beside(lambda: self._train(configs), cells, workers - 1, threads)
+            after = self._train(configs)
             self.spent += time.perf_counter() - started
-            mixed = [t.acting_s + t.update_s / every for t in (loaded, alone)]
-            self.side = max(1.0, mixed[0] / mixed[1])
+            loaded_s, *alone = (t.acting_s + t.update_s / every for t in (loaded, before, after))
+            self.side_alone = (alone[0], alone[1])
+            self.side = max(1.0, loaded_s / (sum(alone) / 2))
         return self.side or 1.0
 
     def test(self, task: str, env_cfg: Any, worlds: int, agents: int, hidden, noise: float, device):

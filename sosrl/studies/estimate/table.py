@@ -32,9 +32,13 @@ def study_notes(est: StudyEstimate) -> list[str]:
         for task, c in cal.compiled.items()
     ]
     if workers.cores and workers.slots > 1:
+        how = "measured"
+        if cal.side_alone is not None:  # the drift of the machine over the timing, shown
+            before, after = (f"{1e3 * s:.2f}" for s in cal.side_alone)
+            how = f"measured; alone {before} ms an env step just before, {after} ms just after"
         notes.append(
             f"side by side: a training stepped {est.side_by_side:.2f}× as slow beside "
-            f"{workers.slots - 1} other(s) (measured); every time × that."
+            f"{workers.slots - 1} other(s) ({how}); every time × that."
         )
     limit = workers.slot_bytes or float("inf")
     if over := [str(i) for i, t in enumerate(est.trainings, 1) if t.peak_bytes > limit]:
