@@ -219,6 +219,33 @@ def test_steps_from_episodes_are_bounded_by_the_time_limit():
     assert cell_steps(budget, 20.0) == (200, 300, "episodes", 20.0)  # the episodes end it first
 
 
+def test_the_compiled_speed_up_is_against_eager_timings_before_and_just_after(monkeypatch):
+    """The compiled timing is set against the mean of the eager calibration before it and an
+    eager timing made again just after it: the machine drifts over the compile."""
+    from sosrl.bench.calibration import TrainingTiming
+
+    cfg = load_config("box_pushing", ["train.runs=2", "n_agents=2"])
+    calls: list[bool] = []
+    timings = {  # (eager before, compiled, eager after) by call
+        0: TrainingTiming(2.0, 8.0, 1.0, 1.0, (None,), ({},)),
+        1: TrainingTiming(1.0, 2.0, 1.5, 21.0, (None,), ({},)),
+        2: TrainingTiming(4.0, 4.0, 1.0, 1.0, (None,), ({},)),
+    }
+
+    def fake_train(self, configs, compile=False):
+        calls.append(compile)
+        return timings[len(calls) - 1]
+
+    monkeypatch.setattr(Calibrator, "_train", fake_train)
+    calibrator = Calibrator()
+    fast = calibrator.speedup([cfg])
+    assert calls == [False, True, False]  # eager, compiled, eager again
+    assert (fast.acting, fast.update) == (pytest.approx(3.0), pytest.approx(3.0))
+    assert fast.compile_s == pytest.approx(20.5)  # build and warm-up over the first eager's
+    assert calibrator.training([cfg])[0] is timings[0]  # the prices stay the first eager's
+    assert calibrator.speedup([cfg]) is fast and calls == [False, True, False]  # once a task
+
+
 @pytest.mark.slow  # compiles a training (tens of seconds)
 def test_the_compiled_speed_up_is_measured_once_a_task_and_applied():
     cfg = load_config("box_pushing", ["train.runs=2", "n_agents=2", "train.compile=true"])

@@ -74,14 +74,18 @@ class Calibrator:
 
     def speedup(self, configs: Sequence[ExperimentConfig]) -> Compiled:
         """Compiled over eager for ``configs``' task, measured once, on the first training of
-        that task asked for."""
+        that task asked for: the compiled timing against the mean of the eager calibration
+        before it and an eager timing made again just after it, as the machine's speed drifts
+        over the compile's tens of seconds (see :meth:`side_by_side`)."""
         eager = self.training(configs)[0]  # its own seconds counted once, by training()
 
         def measure() -> Compiled:
             self.note(f"calibrating a compiled training ({configs[0].task}): tens of seconds")
             fast = self._train(configs, compile=True)
+            again = self._train(configs)
             compile_s = fast.build_s + fast.warm_s - eager.build_s - eager.warm_s
-            acting, update = eager.acting_s / fast.acting_s, eager.update_s / fast.update_s
+            acting = (eager.acting_s + again.acting_s) / 2 / fast.acting_s
+            update = (eager.update_s + again.update_s) / 2 / fast.update_s
             return Compiled(acting, update, max(0.0, compile_s))
 
         return self._once(self.compiled, configs[0].task, measure)
