@@ -70,3 +70,18 @@ def assert_packed_as_alone(argv: list[str], key: str, values: tuple, folder) -> 
             assert (packed / name).read_bytes() == (single / name).read_bytes(), (value, name)
         alone.append(single)
     return alone
+
+
+def assert_same_training(a, b) -> None:
+    """Two trainings' results (``TrainResult``) are the same to the bit: final networks,
+    every episode record, the greedy test, the env steps and the hooks' values."""
+    for x, y in zip(a.networks.parameters(), b.networks.parameters(), strict=True):
+        assert torch.equal(x, y)
+    for name in ("returns", "lengths", "outcomes", "count"):
+        assert torch.equal(getattr(a.episodes, name), getattr(b.episodes, name)), name
+    for name, values in a.episodes.terms.items():
+        assert torch.equal(values, b.episodes.terms[name]), name
+    assert torch.equal(a.greedy.outcome, b.greedy.outcome)
+    assert torch.equal(a.greedy.returns, b.greedy.returns)
+    assert a.env_steps == b.env_steps
+    assert a.evaluations == b.evaluations

@@ -15,6 +15,7 @@ from sosrl.bench.schedule import (
     SCHEDULE_ROWS,
     ActingFloor,
     bench_schedule,
+    collector_loop,
     schedule_config,
     schedule_row,
 )
@@ -65,6 +66,24 @@ def test_the_acting_floor_steps_its_worlds_and_writes_a_transition_row_a_step():
     assert torch.equal(obs, obs[:, :, :1].expand_as(obs))
     assert ((rows[..., f] >= 0) & (rows[..., f] < 6)).all()
     assert torch.equal(nxt[2, :, 0], floor.obs) and torch.equal(obs[1:], nxt[:2])
+
+
+def test_the_collector_row_steps_env_and_policy_alone_a_batch_of_learn_every_steps(monkeypatch):
+    from torchrl.collectors import Collector
+
+    from sosrl.envs.worlds import WorldsEnv
+
+    batches, steps = [], []
+    rollout, env_step = Collector.rollout, WorldsEnv.step
+    monkeypatch.setattr(Collector, "rollout", lambda self: batches.append(1) or rollout(self))
+    monkeypatch.setattr(WorldsEnv, "step", lambda self, td: steps.append(1) or env_step(self, td))
+    loop = collector_loop(3, 2, "cpu", compile=False)
+    assert loop.name == "authors_collector" and loop.runs == 3
+    for _ in range(12):
+        loop.step()
+    loop.close()
+    # One env step of every world a call, in batches of learn_every (5): 3 batches for 12 calls.
+    assert len(batches) == 3 and len(steps) == 15
 
 
 @pytest.mark.slow  # builds two trainers; the slow CLI test times the rows again

@@ -5,7 +5,7 @@ axis."""
 
 import pytest
 import torch
-from helpers import EASY_LAYOUT, needs_compiler
+from helpers import EASY_LAYOUT, assert_same_training, needs_compiler
 
 from sosrl.experiment import load_config
 from sosrl.trainers import compact, loop
@@ -33,19 +33,6 @@ def look_every_step(monkeypatch):
 
 def _config(*overrides: str):
     return load_config("box_pushing", [*SMALL, *overrides])
-
-
-def _assert_same_training(a, b) -> None:
-    for x, y in zip(a.networks.parameters(), b.networks.parameters(), strict=True):
-        assert torch.equal(x, y)
-    for name in ("returns", "lengths", "outcomes", "count"):
-        assert torch.equal(getattr(a.episodes, name), getattr(b.episodes, name)), name
-    for name, values in a.episodes.terms.items():
-        assert torch.equal(values, b.episodes.terms[name]), name
-    assert torch.equal(a.greedy.outcome, b.greedy.outcome)
-    assert torch.equal(a.greedy.returns, b.greedy.returns)
-    assert a.env_steps == b.env_steps
-    assert a.evaluations == b.evaluations
 
 
 def _train_counting_drops(monkeypatch, cfg, at: list | None = None) -> tuple:
@@ -80,7 +67,7 @@ def test_dropping_finished_runs_changes_no_result(learner, monkeypatch):
         monkeypatch, _config(f"train.learner={learner}", EAGER, *hooks)
     )
     assert len(sizes) >= 2 and sizes == sorted(sizes, reverse=True) and sizes[-1] >= 1, sizes
-    _assert_same_training(every, dropped)
+    assert_same_training(every, dropped)
     if hooks:
         assert len(every.evaluations) >= 2
 
@@ -94,7 +81,7 @@ def test_dropping_finished_self_assembly_runs_changes_no_result(monkeypatch):
         monkeypatch, load_config("self_assembly", [*small, EAGER])
     )
     assert sizes, "no run was dropped"
-    _assert_same_training(every, dropped)
+    assert_same_training(every, dropped)
 
 
 @needs_compiler
@@ -117,7 +104,7 @@ def test_finished_runs_are_looked_for_every_check_every_steps(monkeypatch):
     at: list[int] = []
     dropped, sizes = _train_counting_drops(monkeypatch, _config(EAGER), at)
     assert sizes and all(step % 7 == 0 for step in at), at
-    _assert_same_training(train(_config("train.drop_finished=0")), dropped)
+    assert_same_training(train(_config("train.drop_finished=0")), dropped)
 
 
 def test_a_dropped_learner_holds_the_unfinished_runs_alone():
@@ -150,7 +137,7 @@ def test_a_training_resumed_after_dropping_runs_ends_as_the_uninterrupted_one(tm
     path = save_checkpoint(learner, tmp_path / "checkpoint.pt")
     learner.collector.shutdown()
     assert len(checkpoint_runs(path)) <= 2
-    _assert_same_training(whole, train(cfg, checkpoint=path, resume=True))
+    assert_same_training(whole, train(cfg, checkpoint=path, resume=True))
 
 
 def test_a_checkpoint_of_the_previous_format_resumes_stepping_all_runs(tmp_path):
@@ -166,7 +153,7 @@ def test_a_checkpoint_of_the_previous_format_resumes_stepping_all_runs(tmp_path)
     del state["runs"]
     torch.save(state, path)
     assert checkpoint_runs(path) is None
-    _assert_same_training(whole, train(cfg, checkpoint=path, resume=True))
+    assert_same_training(whole, train(cfg, checkpoint=path, resume=True))
 
 
 def test_take_runs_keeps_each_kept_runs_rows_along_its_run_axis():

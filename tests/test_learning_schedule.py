@@ -21,7 +21,7 @@ from sosrl.rollouts.protocol import greedy_test_of
 from sosrl.streams import run_seeds
 from sosrl.trainers.checkpoint import check_belongs, save_checkpoint
 from sosrl.trainers.learner import Learner, build_learner, snapshot
-from sosrl.trainers.loop import iteration, step_learner, train, train_pack
+from sosrl.trainers.loop import step_learner, train, train_pack
 from sosrl.trainers.pack import Pack, difference
 
 SMALL = [*EASY_LAYOUT, "train.runs=2", "train.batch_size=8"]
@@ -229,7 +229,7 @@ def _iteration_before_the_schedule(learner: Learner, batch, batch_size: int):
     defaults."""
     learner.env_steps += 1
     learner.buffer.add_step(batch)
-    learner.explore.step(1)
+    learner.explore.step(1)  # this learner's module does not anneal itself (not step_learner's)
     just_done = learner.log.record(batch) | learner.log.stop(learner.env_steps)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done)
@@ -248,8 +248,10 @@ def test_the_defaults_train_as_before_the_schedule_keys():
         "train.greedy_max_steps=0",
         "train.target_update=7",
     ]
+    # ε anneals in 20 env steps: one anneal step more or less changes many of the draws.
+    fast = ["train.target_update=7", "train.eps_steps=20"]
     assert config(*explicit) == config("train.target_update=7")
-    now, before = build_learner(config(*explicit)), build_learner(config("train.target_update=7"))
+    now, before = build_learner(config(*explicit, fast[1])), build_learner(config(*fast))
     drive(now, 40)
     batches = iter(before.collector)
     for _ in range(40):
@@ -257,6 +259,7 @@ def test_the_defaults_train_as_before_the_schedule_keys():
     for learner in (now, before):
         learner.collector.shutdown()
     assert same(params(now), params(before))
+    assert torch.equal(now.buffer.stored, before.buffer.stored)  # every action and outcome
     for k in now.loss.target_value_network_params.keys(True, True):
         assert torch.equal(
             now.loss.target_value_network_params.get(k),
@@ -270,12 +273,11 @@ def test_the_defaults_train_as_before_the_schedule_keys():
 def test_an_iterations_clock_sees_draws_and_updates_at_the_update_steps_only():
     learner = build_learner(config("train.learning_starts=10", "train.learn_every=3"))
     marks: list[str] = []
-    batches = iter(learner.collector)
     for _ in range(15):
-        iteration(learner, next(batches), 8, marks.append)
+        step_learner(learner, marks.append)
     learner.collector.shutdown()
-    idle = ["store", "bookkeeping", "target"]
-    learning = ["store", "bookkeeping", "draw", "update", "target"]
+    idle = ["collector", "store", "bookkeeping", "target"]
+    learning = ["collector", "store", "bookkeeping", "draw", "update", "target"]
     assert marks == idle * 11 + learning + idle * 2 + learning  # updates after steps 12, 15
 
 

@@ -153,6 +153,20 @@ def test_exploration_anneals_and_explores():
     assert torch.equal(policy(td.clone())["agents", "action"], greedy)
 
 
+def test_a_self_annealing_exploration_draws_with_epsilon_as_it_was_before_the_call():
+    env = BoxPushingEnv(200, 5, seed=0)
+    actor = q_actor(q_net_for_env(env, (16,)), env.full_action_spec)
+    # ε falls from 1 to 0 in one anneal, after every call past the first: the first two calls
+    # draw at ε = 1 (the anneal comes after the second's draws), every later one at ε = 0.
+    explore = exploration(env.full_action_spec, 1.0, 0.0, 1, anneal_after=1)
+    policy = exploring_policy(actor, explore)
+    td = env.reset()
+    greedy = actor(td.clone())["agents", "action"]
+    chosen = [policy(td.clone())["agents", "action"] for _ in range(3)]
+    assert [(c != greedy).float().mean() > 0.5 for c in chosen] == [True, True, False]
+    assert torch.equal(chosen[2], greedy) and explore.eps.item() == 0.0 and explore.calls == 3
+
+
 def test_target_weights_swapped_in_by_the_loss_are_not_differentiated():
     # DQNLoss evaluates its target by swapping plain tensors into the module (to_module); no
     # graph may be built through them, or every update would also differentiate the target.

@@ -231,7 +231,7 @@ def test_a_training_larger_than_the_memory_is_refused_naming_the_largest_part(mo
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_a_pack_trains_on_cuda():
     from sosrl.trainers.learner import build_learner
-    from sosrl.trainers.loop import iteration
+    from sosrl.trainers.loop import step_learner
 
     cells = [
         cfg
@@ -239,9 +239,8 @@ def test_a_pack_trains_on_cuda():
     ]
     learner = build_learner(Pack(tuple(cells)))
     start = [p.detach().clone() for p in learner.net.parameters()]
-    batches = iter(learner.collector)
     for _ in range(40):
-        losses = iteration(learner, next(batches), 8)[2]
+        losses = step_learner(learner)[2]
     learner.collector.shutdown()
     assert losses.device.type == "cuda" and losses.shape == (4 * 2,) and losses.isfinite().all()
     assert all(

@@ -25,7 +25,7 @@ from sosrl.studies.estimate.price import cell_steps
 from sosrl.studies.runner import planned
 from sosrl.studies.units import plan_trainings
 from sosrl.trainers.learner import build_learner
-from sosrl.trainers.loop import iteration, updates_between
+from sosrl.trainers.loop import step_learner, updates_between
 
 BUDGET = 400
 STUDY = {
@@ -199,8 +199,7 @@ def test_updates_follow_the_trainers_schedule():
         ],
     )
     learner = build_learner(cfg)
-    batches = iter(learner.collector)
-    updated = [iteration(learner, next(batches), 8)[1] is not None for _ in range(70)]
+    updated = [step_learner(learner)[1] is not None for _ in range(70)]
     learner.collector.shutdown()
     for first, last in ((0, 70), (0, 20), (0, 21), (25, 70), (40, 41), (70, 70)):
         assert updates_between(first, last, cfg.train) == sum(updated[first:last]), (first, last)

@@ -382,19 +382,18 @@ def test_compiled_update_follows_the_eager_one():
 
 def test_an_iterations_clock_sees_its_phases_in_order_and_changes_nothing():
     from sosrl.trainers.learner import build_learner
-    from sosrl.trainers.loop import iteration
+    from sosrl.trainers.loop import step_learner
 
     cfg = load_config("box_pushing", [*EASY, "train.runs=2", "n_agents=2", "train.batch_size=8"])
     nets, marks = [], []
     for clock in (None, marks.append):
         learner = build_learner(cfg)
-        batches = iter(learner.collector)
         for _ in range(12):
-            iteration(learner, next(batches), cfg.train.batch_size, clock)
+            step_learner(learner, clock)
         learner.collector.shutdown()
         nets.append([p.detach().clone() for p in learner.net.parameters()])
-    before = ["store", "bookkeeping", "target"]  # steps 1-7: no mini-batch of 8 yet
-    after = ["store", "bookkeeping", "draw", "update", "target"]
+    before = ["collector", "store", "bookkeeping", "target"]  # steps 1-7: no mini-batch of 8
+    after = ["collector", "store", "bookkeeping", "draw", "update", "target"]
     assert marks == before * 7 + after * 5
     for p, q in zip(*nets, strict=True):
         assert torch.equal(p, q)

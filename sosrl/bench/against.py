@@ -33,17 +33,23 @@ import torch
 torch.set_num_threads(int(sys.argv[5]))
 from sosrl.experiment import load_config
 from sosrl.trainers.learner import build_learner
-try:
-    from sosrl.trainers.loop import iteration
-except ImportError:  # trees before the loop's module was named for every learner
-    from sosrl.trainers.iql import iteration
 runs, agents, compile = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
 overrides = [f"train.runs={runs}", f"n_agents={agents}", f"train.compile={compile}",
              "train.learning_starts=0"]
 learner = build_learner(load_config(sys.argv[4], overrides))
-batches, size = iter(learner.collector), learner.pack.base.train.batch_size
-def step():
-    iteration(learner, next(batches), size)
+size = learner.pack.base.train.batch_size
+try:
+    from sosrl.trainers.loop import step_learner
+    def step():
+        step_learner(learner)
+except ImportError:  # trees before step_learner: one collector batch an env step
+    try:
+        from sosrl.trainers.loop import iteration
+    except ImportError:  # trees before the loop's module was named for every learner
+        from sosrl.trainers.iql import iteration
+    batches = iter(learner.collector)
+    def step():
+        iteration(learner, next(batches), size)
 for _ in range(size + 60):
     step()
 print(json.dumps({"ready": __import__("sosrl").__file__}), flush=True)

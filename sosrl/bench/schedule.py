@@ -6,11 +6,17 @@ The paper's budget (8,000 episodes a run, 100 runs a team size) is trained with
 write and the episode log — is most of an env step, so it is timed apart from the update:
 
 * ``authors_acting``: the trainer's env step (:func:`~sosrl.trainers.loop.step_learner`) with no
-  update at all (``train.learn_every`` past the timing; ε still anneals), R runs of N agents;
+  update at all (``train.learn_every`` past the timing; ε still anneals), R runs of N agents,
+  collected as the schedule collects them (``learn_every`` env steps a batch);
 * ``authors_acting_floor``: the arithmetic of that step on plain tensors, nothing else — the
   networks' forward pass, the ε-greedy choice from ready-made draws, the env's pure step
   (:func:`~sosrl.envs.box_pushing.env.advance`), the reset of the worlds that ended (a ``where``
   over every world) and the packed transition row written into a preallocated storage;
+* ``authors_collector``: TorchRL's ``Collector`` alone, stepping the trainer's env with the
+  trainer's exploring policy and nothing else (no replay write, no episode log, no update),
+  ``learn_every`` env steps a batch (the fewest batches a step of this schedule can be collected
+  in without splitting an update period): what any trainer composed around TorchRL's collector
+  pays for acting, whatever else it does;
 * ``authors_update_floor``: the bare update arithmetic of :func:`~sosrl.bench.training.floor_loop`
   for the preset's networks and mini-batch (per update, not per env step);
 * ``authors_schedule``: the trainer's env step under the whole schedule, updates every
@@ -18,7 +24,9 @@ write and the episode log — is most of an env step, so it is timed apart from 
 
 With ``compile``, each has a ``_compiled`` twin: the trainer with ``train.compile=true``, the
 floors' arithmetic through ``torch.compile``. The schedule's floor per env step is
-``acting_floor + update_floor / learn_every`` (:func:`schedule_floor_ms`). All rows of one mode
+``acting_floor + update_floor / learn_every`` (:func:`schedule_floor_ms`); with the collector
+composing it, ``collector + update_floor / learn_every`` (the ``collector_bound_ms`` that
+:func:`print_schedule` reports). All rows of one mode
 are timed in turns (:func:`~sosrl.bench.training.time_side_by_side`), so their ratios hold at one
 machine speed. The preset's warm-up (``train.learning_starts``) is set to 0 so that the timing
 starts after a short warm-up; the schedule that follows it is the preset's.
@@ -30,6 +38,7 @@ import dataclasses
 from collections.abc import Sequence
 
 import torch
+from torchrl.collectors import Collector
 
 from sosrl.bench.training import Loop, TrainBenchResult, floor_loop, row, time_side_by_side
 from sosrl.envs.box_pushing.env import advance
@@ -72,12 +81,42 @@ def schedule_config(
 
 def trainer_loop(runs: int, agents: int, device: str, compile: bool, acting_only: bool) -> Loop:
     """The trainer's env step of :data:`PRESET` (``authors_acting`` or ``authors_schedule``)."""
-    trainer = build_learner(schedule_config(runs, agents, device, compile, acting_only))
+    # Acting alone collects as the schedule does, learn_every env steps a batch (its
+    # learn_every never reached, any batch keeps the trainer's result).
+    trainer = build_learner(
+        schedule_config(runs, agents, device, compile, acting_only), collect=learn_every()
+    )
     name = schedule_row("acting" if acting_only else "schedule", compile)
     # Past the first updates (the memories hold a mini-batch after batch_size steps) and, with
     # compile, past compilation: a few learn_every periods beyond the batch.
     warmup = trainer.pack.base.train.batch_size + 60
     return Loop(name, runs, lambda: step_learner(trainer), warmup, trainer.collector.shutdown)
+
+
+def collector_loop(runs: int, agents: int, device: str, compile: bool) -> Loop:
+    """TorchRL's ``Collector`` of the trainer's env and exploring policy alone
+    (``authors_collector``): one env step of every run a call, collected
+    :func:`learn_every` env steps a batch."""
+    trainer = build_learner(schedule_config(runs, agents, device, compile, acting_only=True))
+    trainer.collector.shutdown()  # the trainer's own collects one env step a batch
+    per_batch = learn_every()
+    collector = Collector(
+        trainer.env,
+        trainer.policy,
+        frames_per_batch=runs * per_batch,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+        return_same_td=True,
+        track_traj_ids=False,
+    )
+    batches, calls = iter(collector), [0]
+
+    def step() -> None:  # a batch every per_batch-th call: one env step a call, on average
+        if calls[0] % per_batch == 0:
+            next(batches)
+        calls[0] += 1
+
+    return Loop(schedule_row("collector", compile), runs, step, 60, collector.shutdown)
 
 
 class ActingFloor:
@@ -173,6 +212,7 @@ def bench_schedule(
         loops = [
             ActingFloor(runs, agents, device, compiled).loop(),
             trainer_loop(runs, agents, device, compiled, acting_only=True),
+            collector_loop(runs, agents, device, compiled),
             update,
             trainer_loop(runs, agents, device, compiled, acting_only=False),
         ]
@@ -204,7 +244,7 @@ def schedule_row(kind: str, compile: bool) -> str:
     return f"authors_{kind}" + ("_compiled" if compile else "")
 
 
-SCHEDULE_ROWS: Sequence[str] = ("acting_floor", "acting", "update_floor", "schedule")
+SCHEDULE_ROWS: Sequence[str] = ("acting_floor", "acting", "collector", "update_floor", "schedule")
 """The kinds of row :func:`bench_schedule` times, in the order it lists them."""
 
 
@@ -221,12 +261,18 @@ def print_schedule(
     print(f"{'':<30}" + "".join(f"{label:>12}" for label in labels))
     ms = {kind: [timed[schedule_row(kind, c)].ms_per_step for c in modes] for kind in SCHEDULE_ROWS}
     floors = [schedule_floor_ms(timed, every, c) for c in modes]
+    bounds = [
+        collector + update / every
+        for collector, update in zip(ms["collector"], ms["update_floor"], strict=True)
+    ]
     for text, values in (
         ("acting", ms["acting"]),
         ("  its floor", ms["acting_floor"]),
+        ("  TorchRL's collector alone", ms["collector"]),
         ("an update (per update)", ms["update_floor"]),
         ("the schedule", ms["schedule"]),
         (f"  its floor (acting + update/{every})", floors),
+        (f"  with the collector (+ update/{every})", bounds),
     ):
         print(f"{text:<30}" + "".join(f"{v:>12.2f}" for v in values))
     return [
@@ -235,9 +281,11 @@ def print_schedule(
             "learn_every": every,
             "acting_ms": ms["acting"][i],
             "acting_floor_ms": ms["acting_floor"][i],
+            "collector_ms": ms["collector"][i],
             "update_floor_ms": ms["update_floor"][i],
             "schedule_ms": ms["schedule"][i],
             "schedule_floor_ms": floors[i],
+            "collector_bound_ms": bounds[i],
         }
         for i, c in enumerate(modes)
     ]

@@ -163,11 +163,17 @@ def schedule_table(modes: list[dict[str, Any]], rows: list[dict[str, Any]]) -> s
     for text, key in (
         ("acting (the trainer's step, no update)", "acting_ms"),
         ("acting's floor (its arithmetic on plain tensors)", "acting_floor_ms"),
+        (f"TorchRL's collector alone (policy and env, {every} env steps a batch)", "collector_ms"),
         ("one update's floor (per update)", "update_floor_ms"),
         (f"**the schedule** (an update every {every} env steps)", "schedule_ms"),
         (f"the schedule's floor (acting's + update's / {every})", "schedule_floor_ms"),
+        (
+            f"the schedule's floor with the collector (collector's + update's / {every})",
+            "collector_bound_ms",
+        ),
     ):
-        lines.append(f"| {text} | " + " | ".join(f"{m[key]:.2f}" for m in modes) + " |")
+        if all(key in m for m in modes):  # files written before a row was added lack it
+            lines.append(f"| {text} | " + " | ".join(f"{m[key]:.2f}" for m in modes) + " |")
     title = f"The authors' schedule (box_pushing_authors) at R = {runs}:"
     return title + "\n\n" + "\n".join(lines)
 
@@ -185,7 +191,10 @@ def against_table(against: dict[str, Any]) -> str:
     ]
     runs = against["runs"]
     title = f"The authors' schedule's trainer of two trees, R = {runs}, {mode}, in turns:"
-    ratio = f"This tree is {against['speedup']:.2f}× as fast."
+    ratio = (
+        f"This tree is {against['speedup']:.2f}× as fast. A step 4× as fast as the other "
+        f"tree's is {against['against_ms'] / 4:.2f} ms."
+    )
     return title + "\n\n" + "\n".join(lines) + "\n\n" + ratio
 
 

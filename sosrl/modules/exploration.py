@@ -7,6 +7,12 @@ uniform random action instead of the greedy one, ε annealed linearly by ``step(
 agent and the number of calls so far, so they are the same whatever other runs share the
 tensors (a training of R = 3 and one of R = 5 explore alike in their first three runs) and on
 any device; a checkpoint keeps the count of calls (``state_dict``), no generator state.
+
+A trainer whose collector calls the policy several env steps ahead of the trainer's own step
+(:mod:`sosrl.trainers.batches`) cannot anneal ε between those calls, so the module can anneal
+itself: with ``anneal_after=n``, every call past the ``n``-th anneals ε by one step after its
+draws, which is the trainer's schedule (SPEC §1: ε anneals after every env step past
+``train.learning_starts``) whatever the collector's batch.
 """
 
 from __future__ import annotations
@@ -35,6 +41,8 @@ class PerRunEGreedyModule(EGreedyModule):
             ``EGreedyModule``'s (``step(frames)`` anneals it).
         seeds: one seed per run, ``[R]``.
         action_key: where the greedy action is read and the explored one written.
+        anneal_after: when given, each call past this many anneals ε by one step after it
+            draws (``step(1)``); None (the default): ε moves only when ``step()`` is called.
 
     Example:
         >>> explore = PerRunEGreedyModule(env.full_action_spec, 1.0, 0.005, 100_000,
@@ -51,6 +59,7 @@ class PerRunEGreedyModule(EGreedyModule):
         *,
         seeds: Sequence[int],
         action_key: NestedKey = "action",
+        anneal_after: int | None = None,
     ):
         super().__init__(
             spec, float(eps_init), float(eps_end), annealing_num_steps, action_key=action_key
@@ -62,6 +71,7 @@ class PerRunEGreedyModule(EGreedyModule):
         self.seeds = [int(s) for s in seeds]
         self.calls = 0
         """Calls so far: the counter of every run's stream."""
+        self.anneal_after = anneal_after
         self._stream: Stream | None = None
 
     def _stream_for(self, action: torch.Tensor) -> Stream:
@@ -82,6 +92,8 @@ class PerRunEGreedyModule(EGreedyModule):
         self.calls += 1
         per_run = bits.shape[1] // 2
         explores = (bits[:, :per_run] >> 8).to(torch.float32) * (1.0 / (1 << 24)) < self.eps
+        if self.anneal_after is not None and self.calls > self.anneal_after:
+            self.step(1)  # for the next call: this one has drawn with ε as it was
         random = bits[:, per_run:] % self.n_actions
         chosen = torch.where(explores.reshape(action.shape), random.reshape(action.shape), action)
         tensordict.set(self.action_key, chosen.to(action.dtype))

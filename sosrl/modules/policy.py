@@ -125,9 +125,11 @@ def exploration(
     eps_end: float,
     annealing_steps: int,
     seeds: Sequence[int] | None = None,
+    anneal_after: int | None = None,
 ) -> PerRunEGreedyModule:
     """ε-greedy over ``("agents", "action")``, annealed linearly over ``annealing_steps`` calls
-    of ``.step()`` (call it once per env step); run ``r`` (the spec's leading dimension) draws
+    of ``.step()`` (call it once per env step, or give ``anneal_after``: the module then anneals
+    itself after each call past that many); run ``r`` (the spec's leading dimension) draws
     from a stream of its own seeded by ``seeds[r]`` (default: :func:`~sosrl.streams.run_seeds`
     of seed 0)."""
     if seeds is None:
@@ -139,6 +141,7 @@ def exploration(
         annealing_steps,
         seeds=seeds,
         action_key=ACTION,
+        anneal_after=anneal_after,
     )
 
 

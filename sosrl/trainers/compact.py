@@ -30,6 +30,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
+from sosrl.trainers.batches import whole
 from sosrl.trainers.checkpoint import learner_state, restore_state
 from sosrl.trainers.learner import Learner, build_learner
 from sosrl.trainers.pack import can_pack
@@ -44,12 +45,15 @@ come is a function of the training alone."""
 
 def should_drop(learner: Learner) -> bool:
     """Whether the finished runs should be dropped after this step: a multiple of
-    :data:`CHECK_EVERY`, some of the runs stepped have finished, some have not, and the
-    unfinished are at most ``train.drop_finished`` of those stepped (never with
-    ``drop_finished`` 0, nor on the pymunk back-end, whose worlds cannot be moved to another
-    env)."""
+    :data:`CHECK_EVERY` that ends a collector batch (:mod:`~sosrl.trainers.batches`; every
+    multiple, where the batch's steps divide it), some of the runs stepped have finished, some
+    have not, and the unfinished are at most ``train.drop_finished`` of those stepped (never
+    with ``drop_finished`` 0, nor on the pymunk back-end, whose worlds cannot be moved to
+    another env)."""
     share = learner.pack.base.train.drop_finished
     if learner.env_steps % CHECK_EVERY or share <= 0 or not can_pack(learner.pack.base):
+        return False
+    if not whole(learner.pending):  # the collector's batch is not all applied yet
         return False
     training = int((~learner.log.finished[learner.runs]).sum())
     return 0 < training < len(learner.runs) and training <= share * len(learner.runs)

@@ -11,6 +11,7 @@ were. The arrays are saved as one compressed ``.npz`` file.
 from __future__ import annotations
 
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,21 @@ from sosrl.envs.step import Outcome
 from sosrl.errors import ArtifactError
 from sosrl.files import save_npz
 from sosrl.statistics import standard_error
+
+
+@dataclass(frozen=True)
+class StepColumns:
+    """What :class:`EpisodeLog` reads of a collector batch of ``R'`` worlds and ``T`` env
+    steps (:meth:`EpisodeLog.columns`), as plain tensors."""
+
+    values: torch.Tensor
+    """``[R', T, 1 + terms]``: the team reward, then each weighted reward term."""
+    done: torch.Tensor
+    """``[R', T]`` bool, on the CPU: the episode ended at that step."""
+    lengths: torch.Tensor
+    """``[R', T]``, on the CPU: the episode's steps so far."""
+    outcomes: torch.Tensor
+    """``[R', T]``, on the CPU: how the episode ended (:class:`~sosrl.envs.step.Outcome`)."""
 
 
 def _rows(value, runs: slice):
@@ -91,20 +107,40 @@ class EpisodeLog:
     def record(self, batch: TensorDictBase, runs: torch.Tensor | None = None) -> torch.Tensor:
         """Account for one collector step ``[R', 1]`` of the runs ``runs`` (``[R']`` indices of
         this log's runs, in the batch's order; all ``R`` when None); return the runs that just
-        completed.
+        completed (:meth:`record_step` of :meth:`columns`).
 
         Returns:
             ``[R]`` bool, True for the runs whose last budgeted episode ended at this step.
         """
+        return self.record_step(self.columns(batch), 0, runs)
+
+    def columns(self, batch: TensorDictBase) -> StepColumns:
+        """What the log reads of a collector batch ``[R', T]`` of ``T`` env steps, as plain
+        tensors ``[R', T, ...]``, read once for all its steps."""
         nxt = batch.get("next")
-        step = torch.stack(  # [R', 1 + terms]: the team reward, then each weighted term
+        info = nxt.get("info")
+        values = torch.stack(  # [R', T, 1 + terms]: the team reward, then each weighted term
             [
-                nxt.get(("agents", "reward"))[:, 0, 0, 0],
-                *(nxt.get(("info", f"reward_{n}"))[:, 0] for n in self.components),
+                nxt.get(("agents", "reward"))[..., 0, 0],
+                *(info.get(f"reward_{n}") for n in self.components),
             ],
             -1,
         ).to(self._running)
-        done = nxt.get("done")[:, 0, 0].cpu()
+        return StepColumns(
+            values,
+            nxt.get("done")[..., 0].cpu(),
+            info.get("step_count").cpu(),
+            info.get("outcome").cpu(),
+        )
+
+    def record_step(
+        self, columns: StepColumns, t: int, runs: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Account for env step ``t`` of the batch read into ``columns`` (:meth:`columns`), of
+        the runs ``runs`` (as :meth:`record`'s); return ``[R]`` bool, the runs whose last
+        budgeted episode ended at this step."""
+        step = columns.values[:, t]  # [R', 1 + terms]
+        done = columns.done[:, t]  # [R']
         if runs is None:
             self._running += step
         else:  # the same sums, in the rows of the runs stepped
@@ -118,9 +154,8 @@ class EpisodeLog:
             rows = ended if runs is None else runs[ended]  # in the log
             slots = self.count[rows]
             self._values[rows, slots] = self._running[rows]
-            info = nxt.get("info")
-            self.lengths[rows, slots] = info.get("step_count")[:, 0].cpu()[ended].int()
-            self.outcomes[rows, slots] = info.get("outcome")[:, 0].cpu()[ended].to(torch.int8)
+            self.lengths[rows, slots] = columns.lengths[ended, t].int()
+            self.outcomes[rows, slots] = columns.outcomes[ended, t].to(torch.int8)
             self.count[rows] += 1
             just[rows] = self.count[rows] >= self.budget
         if runs is None:

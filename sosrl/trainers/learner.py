@@ -25,6 +25,7 @@ from sosrl.experiment import ExperimentConfig, TrainConfig, episode_env, in_env_
 from sosrl.modules.dueling import BatchedDuelingQNet, CompiledActing
 from sosrl.modules.exploration import PerRunEGreedyModule
 from sosrl.modules.policy import exploration, exploring_policy, q_actor
+from sosrl.trainers.batches import Collected, fits, steps_per_batch
 from sosrl.trainers.components import make_optimizer, make_target_updater, make_update
 from sosrl.trainers.episodes import EpisodeLog
 from sosrl.trainers.learners import (
@@ -84,6 +85,9 @@ class Learner:
     """Per cell, the env step at which its last run finished its budget (None before)."""
     batches: Iterator | None = field(default=None, repr=False)
     """The collector's batches as :func:`~sosrl.trainers.loop.step_learner` draws them."""
+    pending: Collected | None = field(default=None, repr=False)
+    """The collector's last batch, as far as the trainer has applied it
+    (:mod:`~sosrl.trainers.batches`); None before the first."""
 
     @property
     def stepping_all(self) -> bool:
@@ -110,7 +114,9 @@ class Learner:
         return deployed(nets, cfg.train.learner, cfg.n_agents)
 
 
-def build_learner(cells: ExperimentConfig | Pack, runs: torch.Tensor | None = None) -> Learner:
+def build_learner(
+    cells: ExperimentConfig | Pack, runs: torch.Tensor | None = None, *, collect: int | None = None
+) -> Learner:
     """All components for a config, or for a pack of cells trained as one, seeded: the same
     config gives the same training on CPU, alone or packed.
 
@@ -118,11 +124,22 @@ def build_learner(cells: ExperimentConfig | Pack, runs: torch.Tensor | None = No
     env, networks, exploration, loss, memories and collector are built for those alone, each
     from its own run's seed, while the episode log and the final networks cover all ``R`` (the
     learner that :func:`~sosrl.trainers.compact.compacted` or a resumed checkpoint fills).
+
+    ``collect`` is the env steps a collector batch holds (default
+    :func:`~sosrl.trainers.batches.steps_per_batch`; any value that keeps batches whole at the
+    training's updates, checkpoints, drops and logs trains the same).
     """
     pack = cells if isinstance(cells, Pack) else Pack((cells,))
     cfg = pack.base
     tc = cfg.train
     runs = torch.arange(pack.runs) if runs is None else runs.cpu().long()
+    collect = steps_per_batch(tc) if collect is None else collect
+    if not fits(collect, tc):
+        raise ValueError(
+            f"collect={collect}: the env steps of a collector batch must divide "
+            f"train.learn_every ({tc.learn_every}), train.checkpoint_every "
+            f"({tc.checkpoint_every}) and train.log_every ({tc.log_every})"
+        )
     # Every random draw of run r — its world's starts, its initial weights, its agents'
     # exploration, its memories' mini-batches — comes from its own seed (sosrl.streams), so a
     # run trains alike whatever other runs share the tensors.
@@ -140,7 +157,7 @@ def build_learner(cells: ExperimentConfig | Pack, runs: torch.Tensor | None = No
     policy = exploring_policy(acting, explore)
     loss = make_learner_loss(actor, networks, tc, seeds)
     buffer = replay_memories(env, tc, seeds, cfg.n_agents)
-    collector = step_collector(env, policy, len(runs))
+    collector = step_collector(env, policy, len(runs), collect)
     log = episode_log(env, tc, pack.runs)
     target = make_target_updater(loss, target_period(cfg))
     optim = make_optimizer(trained_parameters(networks, loss), tc.lr)
@@ -210,12 +227,14 @@ def replay_memories(
     )
 
 
-def step_collector(env: EnvBase, policy: TensorDictSequential, runs: int) -> Collector:
-    """TorchRL's collector of one env step of every world a batch."""
+def step_collector(
+    env: EnvBase, policy: TensorDictSequential, runs: int, steps: int = 1
+) -> Collector:
+    """TorchRL's collector of ``steps`` env steps of every world a batch (``[runs, steps]``)."""
     return Collector(
         env,
         policy,
-        frames_per_batch=runs,
+        frames_per_batch=runs * steps,
         total_frames=-1,
         auto_register_policy_transforms=False,
         # Each batch is consumed (copied into the replay buffer, read by the episode log)

@@ -7,7 +7,10 @@ every ``train.learn_every``-th, after a warm-up of ``train.learning_starts`` ste
 takes one gradient step on its own mini-batch of its own memory (``DQNLoss`` with a TD(0)
 target, reduced per network so that no run rescales another's gradient), Adam updates all
 weights elementwise, and ``HardUpdate`` copies every network into its target every
-``target_update`` env steps (or updates). Runs share no data: see the tests for the proof.
+``target_update`` env steps (or updates). With an update every ``learn_every``-th env step the
+collector collects the steps between two updates in one batch, which the loop applies one env
+step at a time (:mod:`~sosrl.trainers.batches`). Runs share no data: see the tests for the
+proof.
 Once at most ``train.drop_finished`` of the runs stepped have episodes left, the finished ones
 stop being stepped: the others go on in a learner of their own
 (:mod:`~sosrl.trainers.compact`), exactly as they would have (eager; compiled, to float
@@ -35,6 +38,7 @@ from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.progress import progress_bar
 from sosrl.rollouts.episode import EpisodeResult
 from sosrl.rollouts.protocol import greedy_test_of
+from sosrl.trainers.batches import Collected, whole
 from sosrl.trainers.checkpoint import checkpoint_runs, load_checkpoint, save_checkpoint
 from sosrl.trainers.compact import compacted, should_drop
 from sosrl.trainers.episodes import EpisodeLog
@@ -235,9 +239,16 @@ def _cell_nets(net: BatchedDuelingQNet, pack: Pack, cell: int) -> BatchedDueling
     return net.select(rows.reshape(-1, agents))
 
 
-def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], None] | None = None):
-    """One env step of every run: store it, anneal ε, record episodes (the final networks of
-    the runs that end their training here kept), update, copy targets.
+def iteration(
+    learner: Learner,
+    collected: Collected,
+    batch_size: int,
+    clock: Callable[[str], None] | None = None,
+):
+    """The next env step of every run, of the collector batch ``collected``
+    (:func:`step_learner` collects it): store it (a batch's every step at its first), record
+    episodes (the final networks of the runs that end their training here kept), update, copy
+    targets. ε anneals in the exploration module as the collector calls it.
 
     The schedule (SPEC §1; ``train.learning_starts``, ``learn_every``, ``target_update_unit``
     of the learner's config): env step ``t`` (1-based, ``learner.env_steps`` after the call)
@@ -256,13 +267,13 @@ def iteration(learner: Learner, batch, batch_size: int, clock: Callable[[str], N
     tc = learner.pack.base.train
     learner.env_steps += 1
     step = learner.env_steps
-    learning = step > tc.learning_starts  # SPEC §1: past the warm-up
-    learner.buffer.add_step(batch)
+    t = collected.applied
+    collected.applied += 1
+    if t == 0:  # the batch's every step, in their order: one write
+        learner.buffer.add_step(collected.batch)
     mark("store")
-    if learning:
-        learner.explore.step(1)
     runs = None if learner.stepping_all else learner.runs
-    just_done = learner.log.record(batch, runs) | learner.log.stop(step)
+    just_done = learner.log.record_step(collected.columns, t, runs) | learner.log.stop(step)
     if just_done.any():
         snapshot(learner.final, learner.net, just_done, learner.runs)
     mark("bookkeeping")
@@ -299,17 +310,27 @@ def updates_between(first: int, last: int, tc: TrainConfig) -> int:
 
 
 def step_learner(learner: Learner, clock: Callable[[str], None] | None = None):
-    """Collect the next env step of every run and apply it (:func:`iteration`, with the
-    learner's own mini-batch size): the one way to drive a learner by hand, a step at a time
-    (benches, the estimate's calibration, tests). With ``clock``, the collection is phase
-    ``"collector"`` (timed from the caller's start of the step), then :func:`iteration`'s.
-    Returns what :func:`iteration` returns."""
-    if learner.batches is None:
-        learner.batches = iter(learner.collector)
-    batch = next(learner.batches)
+    """Apply the next env step of every run (:func:`iteration`, with the learner's own
+    mini-batch size), collecting the next batch first when the last one is all applied: the
+    one way to drive a learner by hand, a step at a time (benches, the estimate's calibration,
+    tests). With ``clock``, the collection is phase ``"collector"`` (timed from the caller's
+    start of the step; nothing at a step whose batch was collected before), then
+    :func:`iteration`'s. Returns what :func:`iteration` returns."""
+    tc = learner.pack.base.train
+    if whole(learner.pending):
+        if learner.batches is None:
+            learner.batches = iter(learner.collector)
+        # SPEC §1: ε anneals after every env step t > learning_starts. The collector calls the
+        # policy once an env step, so the call for step t is the module's call number
+        # calls + (t − env_steps) of those to come (its count includes calls made before the
+        # training, e.g. the collector's probe of the policy when it is built).
+        explore = learner.explore
+        explore.anneal_after = tc.learning_starts - learner.env_steps + explore.calls
+        batch = next(learner.batches)
+        learner.pending = Collected(batch, learner.log.columns(batch))
     if clock is not None:
         clock("collector")
-    return iteration(learner, batch, learner.pack.base.train.batch_size, clock)
+    return iteration(learner, learner.pending, tc.batch_size, clock)
 
 
 def _no_clock(phase: str) -> None:

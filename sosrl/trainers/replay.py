@@ -221,7 +221,9 @@ class PerNetworkReplayBuffer(ReplayBuffer):
         return self.storage.data
 
     def add_step(self, batch: TensorDictBase) -> None:
-        """Store one collector step ``[R, 1]``: every agent's transition into its memory."""
+        """Store a collector batch ``[R, T]`` of ``T`` env steps (one, ``[R, 1]``, or the
+        ``learn_every`` of :mod:`~sosrl.trainers.batches`): every agent's transitions into its
+        memory, in the order of the steps (one storage row a step)."""
         self.extend(transitions(batch))
 
     def draw(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -236,7 +238,8 @@ def _as_read(rows: torch.Tensor) -> torch.Tensor:
 
 
 def transitions(batch: TensorDictBase) -> torch.Tensor:
-    """One collector step ``[R, 1]`` as a storage row of packed transitions ``[1, R·N, W]``.
+    """A collector batch ``[R, T]`` of ``T`` env steps as storage rows of packed transitions
+    ``[T, R·N, W]``, one row a step, in their order.
 
     Each agent's transition is ``W = 2F + 4`` numbers in the observations' dtype: observation
     ``[0, F)``, action ``F``, next observation ``[F + 1, 2F + 1)``, reward ``2F + 1``, done
@@ -245,16 +248,16 @@ def transitions(batch: TensorDictBase) -> torch.Tensor:
     (0 or 1) are exact in any float dtype, so :func:`unpack_transitions` gives back exactly what
     was stored.
     """
-    obs = batch.get(("agents", "observation"))  # [R, 1, N, F]
-    runs, agents = obs.shape[0], obs.shape[2]
+    obs = batch.get(("agents", "observation"))  # [R, T, N, F]
+    runs, steps, agents = obs.shape[:3]
     k = runs * agents
 
-    def per_agent(key) -> torch.Tensor:  # [R, 1, N, ...] -> [R·N, ...]
-        return batch.get(key).reshape(k, -1).to(obs.dtype)
+    def per_agent(key) -> torch.Tensor:  # [R, T, N, ...] -> [T, R·N, ...]
+        return batch.get(key).transpose(0, 1).reshape(steps, k, -1).to(obs.dtype)
 
-    def shared(key) -> torch.Tensor:  # [R, 1, 1] -> [R·N, 1]
-        x = batch.get(key).to(obs.dtype)
-        return x.reshape(runs, 1, 1).expand(runs, agents, 1).reshape(k, 1)
+    def shared(key) -> torch.Tensor:  # [R, T, 1] -> [T, R·N, 1]
+        x = batch.get(key).transpose(0, 1).to(obs.dtype)
+        return x.reshape(steps, runs, 1, 1).expand(steps, runs, agents, 1).reshape(steps, k, 1)
 
     row = torch.cat(
         (
@@ -267,7 +270,7 @@ def transitions(batch: TensorDictBase) -> torch.Tensor:
         ),
         dim=-1,
     )
-    return row[None]
+    return row
 
 
 def unpack_transitions(rows: torch.Tensor) -> TensorDict:
