@@ -170,10 +170,11 @@ def test_bench_writes_json(tmp_path, capsys):
     assert step["outside_update_ms"] == pytest.approx(
         sum(ms for name, ms in step["phases_ms"].items() if name != "update")
     )
-    # The authors' schedule at the summary's R: four rows, and its ms per env step beside the
-    # floor, the floor the acting floor plus an update floor every learn_every steps.
+    # The authors' schedule at the summary's R: five rows, and its ms per env step beside the
+    # floor, the floor the acting floor plus an update floor every learn_every steps (with the
+    # collector, TorchRL's collector alone plus the same).
     schedule = {r["name"]: r for r in rows if r["kind"] == "schedule"}
-    kinds = ("acting_floor", "acting", "update_floor", "schedule")
+    kinds = ("acting_floor", "acting", "collector", "update_floor", "schedule")
     assert list(schedule) == [f"authors_{k}" for k in kinds]
     assert all(r["runs"] == 2 and r["agents"] == 2 for r in schedule.values())
     (mode,) = data["schedule"]
@@ -181,6 +182,10 @@ def test_bench_writes_json(tmp_path, capsys):
     assert mode["schedule_ms"] == schedule["authors_schedule"]["ms_per_step"]
     assert mode["schedule_floor_ms"] == pytest.approx(
         mode["acting_floor_ms"] + mode["update_floor_ms"] / 5, rel=1e-12
+    )
+    assert mode["collector_ms"] == schedule["authors_collector"]["ms_per_step"]
+    assert mode["collector_bound_ms"] == pytest.approx(
+        mode["collector_ms"] + mode["update_floor_ms"] / 5, rel=1e-12
     )
     out = capsys.readouterr().out
     assert "env-steps/s" in out and "run-steps/s" in out and "phase by phase" in out
@@ -195,6 +200,7 @@ def test_bench_writes_json(tmp_path, capsys):
     assert "| update: " in tables
     assert "The authors' schedule (box_pushing_authors) at R = 2:" in tables
     assert "| **the schedule** (an update every 5 env steps) |" in tables
+    assert "| TorchRL's collector alone (policy and env, 5 env steps a batch) |" in tables
     (tmp_path / "bad.json").write_text("[1, 2]")
     assert main(["bench", "--tables", str(tmp_path / "bad.json")]) == 2
     assert "bad.json: not a sosrl bench JSON file" in capsys.readouterr().err
