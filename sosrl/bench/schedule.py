@@ -38,7 +38,6 @@ import dataclasses
 from collections.abc import Sequence
 
 import torch
-from torchrl.collectors import Collector
 
 from sosrl.bench.training import Loop, TrainBenchResult, floor_loop, row, time_side_by_side
 from sosrl.envs.box_pushing.env import advance
@@ -97,26 +96,18 @@ def collector_loop(runs: int, agents: int, device: str, compile: bool) -> Loop:
     """TorchRL's ``Collector`` of the trainer's env and exploring policy alone
     (``authors_collector``): one env step of every run a call, collected
     :func:`learn_every` env steps a batch."""
-    trainer = build_learner(schedule_config(runs, agents, device, compile, acting_only=True))
-    trainer.collector.shutdown()  # the trainer's own collects one env step a batch
     per_batch = learn_every()
-    collector = Collector(
-        trainer.env,
-        trainer.policy,
-        frames_per_batch=runs * per_batch,
-        total_frames=-1,
-        auto_register_policy_transforms=False,
-        return_same_td=True,
-        track_traj_ids=False,
-    )
-    batches, calls = iter(collector), [0]
+    cfg = schedule_config(runs, agents, device, compile, acting_only=True)
+    trainer = build_learner(cfg, collect=per_batch)  # its collector, driven with nothing else
+    batches, calls = iter(trainer.collector), [0]
 
     def step() -> None:  # a batch every per_batch-th call: one env step a call, on average
         if calls[0] % per_batch == 0:
             next(batches)
         calls[0] += 1
 
-    return Loop(schedule_row("collector", compile), runs, step, 60, collector.shutdown)
+    name = schedule_row("collector", compile)
+    return Loop(name, runs, step, 60, trainer.collector.shutdown)
 
 
 class ActingFloor:
