@@ -43,6 +43,7 @@ def _faults(mode: str) -> dict:
 
 
 @glibc
+@pytest.mark.slow  # two fresh interpreters, each faulting in a large block many times
 def test_keep_freed_memory_stops_a_repeated_blocks_page_faults_under_dasks_environment():
     left, kept = _faults("leave"), _faults("keep")
     # Left alone each 4 MiB block is mapped afresh: its 1,024 pages fault on every write.

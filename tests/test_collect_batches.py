@@ -47,6 +47,17 @@ def test_the_authors_schedule_collects_the_env_steps_between_two_updates_in_one_
         build_learner(_config(), collect=3)
 
 
+def test_the_collector_acts_steps_and_batches_on_the_envs_device_without_a_cast():
+    # Were the policy's device left unnamed, TorchRL's collector would copy its carrier to
+    # the env's device before every env step, everything already being there.
+    learner = build_learner(_config())
+    step_learner(learner)
+    collector, device = learner.collector, learner.collector.env.device
+    assert collector.policy_device == collector.env_device == collector.storing_device == device
+    assert learner.pending.batch.device == device
+    learner.collector.shutdown()
+
+
 @pytest.mark.parametrize(
     "budget",
     [

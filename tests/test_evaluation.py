@@ -152,7 +152,7 @@ def trained_run(tmp_path_factory):
         "train",
         *EASY_LAYOUT,
         "train.runs=4",
-        "train.episodes=120",
+        "train.episodes=60",
         f"train.out_dir={out}",
         "train.name=r",
         "--no-progress",

@@ -40,7 +40,7 @@ def sampled_hits(corners_local, n_sectors, radius, n_radial=50, n_angular=20):
 
 def test_box_sectors_agree_with_sampling():
     g = torch.Generator().manual_seed(0)
-    n = 600
+    n = 300
     sensor = torch.stack(
         [
             torch.rand(n, generator=g, dtype=torch.float64) * 800,

@@ -59,6 +59,7 @@ def test_trace_rejects_bad_input():
         save_png(np.zeros((4, 4), dtype=np.uint8), "x.png")
 
 
+@pytest.mark.slow  # a fresh interpreter importing pygame and moviepy: seconds
 def test_drawing_and_then_writing_a_tensorboard_video_brings_up_no_sound_device():
     # TensorBoard's add_video imports moviepy, which initialises all of pygame: its audio
     # must not probe the machine's sound card (a screen of ALSA errors where there is none).

@@ -236,6 +236,10 @@ def step_collector(
         policy,
         frames_per_batch=runs * steps,
         total_frames=-1,
+        # The policy, the env and the batch all on the env's device: with no device named,
+        # the collector casts its carrier to the env's device before every env step (a copy
+        # of every entry, a tenth of a one-run step), though nothing is ever elsewhere.
+        device=env.device,
         auto_register_policy_transforms=False,
         # Each batch is consumed (copied into the replay buffer, read by the episode log)
         # before the next is collected, so the collector may hand out its own buffer instead
