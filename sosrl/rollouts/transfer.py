@@ -21,7 +21,7 @@ import torch
 from sosrl.envs.registry import get_task, make_env
 from sosrl.modules.dueling import BatchedDuelingQNet
 from sosrl.rollouts.deployment import draw_teams
-from sosrl.rollouts.episode import play
+from sosrl.rollouts.episode import EpisodeResult, play
 from sosrl.statistics import standard_error
 
 MAX_DEPLOYED_PARAMETERS = 64_000_000
@@ -172,25 +172,40 @@ def play_batches(
     return each set's mean episode score: each episode draws its team
     (:func:`~sosrl.rollouts.deployment.draw_teams`), every draw from ``seed`` alone."""
     gen = torch.Generator().manual_seed(seed)
-    trained = networks.n_agents
     score = get_task(task).score
     scores: list[float] = []
     for batch in batches:
-        chunk = torch.tensor(list(runs[batch.first : batch.stop]))
-        local = draw_teams(trained, batch.n_test, batch.worlds, gen)  # [W, #Ts] within a set
-        run_of_world = chunk.repeat_interleave(batch.episodes)[:, None]
-        team = networks.select(run_of_world * trained + local)
-        env = make_env(
-            task,
-            batch.worlds,
-            batch.n_test,
-            batch.env_config,
-            device=device,
-            seed=int(torch.randint(2**31, (1,), generator=gen)),
-        )
-        result = play(env, team.to(device), batch.max_steps, batch.noise, gen)
-        scores += score(result).reshape(len(chunk), batch.episodes).mean(dim=1).tolist()
+        result = play_batch(task, networks, runs, batch, gen, device)
+        sets = batch.stop - batch.first
+        scores += score(result).reshape(sets, batch.episodes).mean(dim=1).tolist()
     return scores
+
+
+def play_batch(
+    task: str,
+    networks: BatchedDuelingQNet,
+    runs: Sequence[int],
+    batch: TransferBatch,
+    generator: torch.Generator,
+    device: str = "cpu",
+) -> EpisodeResult:
+    """Play one ``batch`` of the sets ``runs``: every episode ``[W]`` of it, each with its own
+    draw of the team (:func:`~sosrl.rollouts.deployment.draw_teams`): the teams, the env's
+    seed and the noise drawn from ``generator``, in that order."""
+    trained = networks.n_agents
+    chunk = torch.tensor(list(runs[batch.first : batch.stop]))
+    local = draw_teams(trained, batch.n_test, batch.worlds, generator)  # [W, #Ts] within a set
+    run_of_world = chunk.repeat_interleave(batch.episodes)[:, None]
+    team = networks.select(run_of_world * trained + local)
+    env = make_env(
+        task,
+        batch.worlds,
+        batch.n_test,
+        batch.env_config,
+        device=device,
+        seed=int(torch.randint(2**31, (1,), generator=generator)),
+    )
+    return play(env, team.to(device), batch.max_steps, batch.noise, generator)
 
 
 def transfer_test(

@@ -1,6 +1,7 @@
 """The calibrations an estimate rests on (timed by :mod:`sosrl.bench.calibration`), each made
-once and kept by what decides its cost, and two factors measured rather than assumed: compiled
-over eager, and a training beside others over one alone."""
+once and kept by what decides its cost, two factors measured rather than assumed (compiled
+over eager, and a training beside others over one alone), and the episode lengths a smaller
+scale's networks give the tests (:mod:`~sosrl.studies.estimate.lengths`)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,10 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from sosrl.bench.calibration import (
     TestTiming,
@@ -18,6 +22,9 @@ from sosrl.bench.calibration import (
     time_training,
 )
 from sosrl.experiment import ExperimentConfig
+from sosrl.modules.dueling import BatchedDuelingQNet
+from sosrl.rollouts.transfer import TransferBatch
+from sosrl.studies.estimate.lengths import sample_lengths, sample_of
 
 WARM_UPDATES = 5
 """Env steps with an update stepped, untimed, before a training's timing starts."""
@@ -48,6 +55,8 @@ class Calibrator:
         self.note: Callable[[str], None] = note or (lambda text: None)
         self.trainings: dict[Any, TrainingTiming] = {}
         self.tests: dict[Any, TestTiming] = {}
+        self.samples: dict[Any, np.ndarray] = {}
+        """Episode lengths of a smaller scale's networks, a setting's sample each."""
         self.compiled: dict[str, Compiled] = {}
         self.side_alone: tuple[float, float] | None = None
         """Seconds an env step alone, just before and just after the timing beside others
@@ -120,6 +129,16 @@ class Calibrator:
         key = (task, dataclasses.replace(env_cfg, **per_world), worlds, agents, tuple(hidden))
         args = (task, env_cfg, worlds, agents, hidden, noise, device)
         return self._once(self.tests, (*key, noise > 0, device), lambda: time_test_batch(*args))
+
+    def lengths(
+        self, task: str, networks: BatchedDuelingQNet, source: Path, batch: TransferBatch
+    ) -> np.ndarray:
+        """The episode lengths of ``networks`` (those of the trained cell ``source``) playing
+        the sample of ``batch``'s setting (:func:`~sosrl.studies.estimate.lengths.sample_lengths`),
+        played once for every batch of that setting and sample."""
+        sample = sample_of(batch, networks.n_runs)
+        key = (str(source), sample.setting, sample.max_steps, sample.env_config, sample.stop)
+        return self._once(self.samples, key, lambda: sample_lengths(task, networks, batch))
 
     def _train(self, configs: Sequence[ExperimentConfig], compile: bool = False) -> TrainingTiming:
         warm = configs[0].train.batch_size + WARM_UPDATES

@@ -20,6 +20,11 @@ from sosrl.rollouts.protocol import greedy_batch, transfer_batches
 from sosrl.rollouts.transfer import TransferBatch
 from sosrl.rundir.evaluate import EvalConfig, sets_to_test
 from sosrl.studies.estimate.calibrate import Calibrator, Compiled
+from sosrl.studies.estimate.lengths import (
+    smaller_scale_networks,
+    stepped_worlds,
+    stepping_seconds,
+)
 from sosrl.studies.estimate.spread import (
     at_runs,
     per_step_at,
@@ -51,6 +56,11 @@ class CellEstimate:
     spread: Path | None = None
     """The episode log of a smaller scale that priced the cell run by run (its slowest run's
     steps in :attr:`steps`), or None (its mean run's)."""
+    eval_from: Path | None = None
+    """The smaller scale's cell whose networks' episode lengths priced the study's tests of
+    this cell (:mod:`~sosrl.studies.estimate.lengths`), or None (every world to the step cap)."""
+    eval_most_s: float = 0.0
+    """Its tests' seconds with every world stepped to the step cap (the bound)."""
 
     @property
     def mark(self) -> str:
@@ -79,7 +89,8 @@ class TrainingEstimate:
 
     @property
     def most_seconds(self) -> float:
-        return self.train_most_s + self.eval_s
+        """Every episode to its time limit: training's and the tests' bounds."""
+        return self.train_most_s + sum(e.eval_most_s for e in self.cells)
 
 
 class Pricer:
@@ -125,10 +136,16 @@ class Pricer:
             if c.id in seen:  # its training's hooks, and the greedy test that ends it
                 hooks = self.hooks(c.config, e)
                 train_s, train_most = train_s + hooks, train_most + hooks
-                e.eval_s += self.tests(c.config, [greedy_batch(c.config)], c.config.train.device)[0]
+                greedy = self.tests(c.config, [greedy_batch(c.config)], c.config.train.device)[0]
+                e.eval_s, e.eval_most_s = e.eval_s + greedy, e.eval_most_s + greedy
             if not evaluated(cell_dir(study_dir, c.id)):
-                seconds, grown = self.tests(c.config, self.evaluation(c.config))
-                e.eval_s, peak = e.eval_s + seconds, max(peak, self.base + grown)
+                played = smaller_scale_networks(study_dir, c.id, self._one_run(c.config))
+                e.eval_from = played[1] if played else None
+                seconds, most, grown = self.tests(
+                    c.config, self.evaluation(c.config), played=played
+                )
+                e.eval_s, e.eval_most_s = e.eval_s + seconds, e.eval_most_s + most
+                peak = max(peak, self.base + grown)
         costs = [cell_cost(c) if c.id in seen else 0 for c in unit]
         for e, cost in zip(cells, costs, strict=True):
             e.train_s = train_s * cost / max(sum(costs), 1)
@@ -174,16 +191,34 @@ class Pricer:
         sizes, sets = spec.team_sizes or (cfg.n_agents,), sets_to_test(spec, cfg.train.runs)
         return transfer_batches(cfg, net, sets, sizes, spec.noise, spec.episodes, spec.max_steps)
 
-    def tests(self, cfg: ExperimentConfig, batches: Iterable[TransferBatch], device: str = "cpu"):
-        """Seconds of ``batches`` of tests of ``cfg``'s networks, each played to its step cap,
-        and the most memory one of them deploys."""
-        seconds, grown, hidden = 0.0, 0, cfg.train.hidden
+    def tests(
+        self,
+        cfg: ExperimentConfig,
+        batches: Iterable[TransferBatch],
+        device: str = "cpu",
+        played: tuple[BatchedDuelingQNet, Path] | None = None,
+    ) -> tuple[float, float, int]:
+        """Seconds of ``batches`` of tests of ``cfg``'s networks, the same with each batch
+        played to its step cap (the bound), and the most memory one of them deploys.
+
+        With ``played`` (a smaller scale's trained networks of the same cell, and that cell's
+        directory), each batch is priced by the episode lengths they give its setting
+        (:mod:`~sosrl.studies.estimate.lengths`); else by the bound."""
+        seconds = most = 0.0
+        grown, hidden = 0, cfg.train.hidden
         per_network = sum(p[0].numel() for p in self._one_run(cfg).parameters())
         for b in batches:
             t = self.cal.test(cfg.task, b.env_config, b.worlds, b.n_test, hidden, b.noise, device)
-            seconds += self.slowdown * (t.make_s + t.reset_s + b.max_steps * t.step_s)
+            fixed, bound = t.make_s + t.reset_s, b.max_steps * t.step_s
+            stepping = bound
+            if played is not None:
+                one = self.cal.test(cfg.task, b.env_config, 1, b.n_test, hidden, b.noise, device)
+                lengths = self.cal.lengths(cfg.task, *played, b)
+                stepping = stepping_seconds(stepped_worlds(lengths, b.worlds), t.step_s, one.step_s)
+            seconds += self.slowdown * (fixed + stepping)
+            most += self.slowdown * (fixed + bound)
             grown = max(grown, deployed_bytes(per_network, b.worlds, b.n_test))
-        return seconds, grown
+        return seconds, most, grown
 
     def _one_run(self, cfg: ExperimentConfig) -> BatchedDuelingQNet:
         """One run's networks of ``cfg`` (what sizes a test's batches)."""

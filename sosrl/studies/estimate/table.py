@@ -3,6 +3,8 @@ what the figures rest on for the study at hand (the rules: docs/studies.md)."""
 
 from __future__ import annotations
 
+from sosrl.studies.estimate.lengths import SAMPLE_WORLDS
+from sosrl.studies.estimate.price import CellEstimate
 from sosrl.studies.estimate.study import StudyEstimate
 
 
@@ -43,11 +45,26 @@ def study_notes(est: StudyEstimate) -> list[str]:
     limit = workers.slot_bytes or float("inf")
     if over := [str(i) for i, t in enumerate(est.trainings, 1) if t.peak_bytes > limit]:
         notes.append(f"warning: training {', '.join(over)} would exceed a worker's memory limit.")
-    notes.append("eval s: every batch to its step cap, every world stepped: an upper bound.")
+    notes += _eval_notes(cells)
     return [
         *notes,
         "left out: process and cluster start, TensorBoard (its videos' memory too), checkpoints.",
     ]
+
+
+def _eval_notes(cells: list[CellEstimate]) -> list[str]:
+    """How each cell's tests are priced: by a smaller scale's networks, or the bound."""
+    notes, sources = [], sorted({e.eval_from.parent.parent for e in cells if e.eval_from})
+    for source in sources:
+        ids = ", ".join(e.id for e in cells if e.eval_from and e.eval_from.parent.parent == source)
+        notes.append(
+            f"eval s of {ids}: each setting's episodes as long as {source}'s networks of the "
+            f"same cell play them (a sample of {SAMPLE_WORLDS} worlds a setting), stepped as "
+            "the tests step them; an extrapolation (the 'up to' keeps every world to its cap)."
+        )
+    if any(e.eval_from is None and e.eval_most_s > 0 for e in cells):
+        notes.append("eval s: every batch to its step cap, every world stepped: an upper bound.")
+    return notes
 
 
 def format_estimate(est: StudyEstimate) -> str:
@@ -92,8 +109,8 @@ def format_estimate(est: StudyEstimate) -> str:
         "",
         f"study: about {_duration(est.wall_s)} of wall time{most}, peak memory about "
         f"{_mb(est.peak_bytes)} MB" + (" on a worker" if workers.remote else ""),
-        f"calibration: {len(cal.trainings)} training(s) and {len(cal.tests)} test batch "
-        f"shape(s) in {cal.spent:,.1f} s",
+        f"calibration: {len(cal.trainings)} training(s), {len(cal.tests)} test batch "
+        f"shape(s) and {len(cal.samples)} sample(s) of the tests in {cal.spent:,.1f} s",
         "",
         *(f"- {note}" for note in study_notes(est)),
     ]
