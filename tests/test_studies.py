@@ -91,6 +91,7 @@ def test_tiny_study_produces_every_table_and_figure(study):
     text = (report / "report.md").read_text()
     assert "Magic team size" in text and "| n_agents=2 |" in text and "transfer_heatmap.png" in text
     assert "## Transfer" in text
+    assert "\n\n\n" not in text  # one blank line between sections, never two
     # Each cell's cost, trained and tested in one sitting: both phases within its seconds.
     record = yaml.safe_load((study_dir / "cells" / "n_agents=2" / "task.yaml").read_text())
     assert record["training"] > 0 and record["tests"] > 0

@@ -90,12 +90,20 @@ def make_report(study_dir: Path, only: Sequence[str] = (), beside: Path | None =
     )
     # After the tables, before the figures; each section after a blank line, as Markdown
     # needs to end a table before a heading.
-    sections = [lines for lines in (beside_lines, cost.markdown(costs)) if lines]
+    sections = [_blank_ended(lines) for lines in (beside_lines, cost.markdown(costs)) if lines]
     if sections:
         head, figures_at, tail = text.partition("\n## Figures\n")
-        text = "\n".join([head, *(line for s in sections for line in (*s, ""))]) + figures_at + tail
+        text = "\n".join([head, *(line for s in sections for line in s)]) + figures_at + tail
     write_text(out / "report.md", text)
     return out
+
+
+def _blank_ended(lines: Sequence[str]) -> list[str]:
+    """``lines`` ending in exactly one blank line (Markdown's end of a table)."""
+    kept = list(lines)
+    while kept and not kept[-1]:
+        kept.pop()
+    return [*kept, ""]
 
 
 def _beside(
