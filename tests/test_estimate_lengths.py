@@ -13,7 +13,7 @@ import torch
 import yaml
 from helpers import EASY_STUDY_LAYOUT
 
-from sosrl.bench.calibration import TestTiming, TrainingTiming
+from sosrl.bench.calibration import TestTiming, TrainingTiming, time_test_batch
 from sosrl.envs import BoxPushingEnv
 from sosrl.experiment import load_config
 from sosrl.modules.policy import q_net_for_env
@@ -40,8 +40,10 @@ def test_a_batch_steps_all_its_worlds_until_half_have_ended_then_the_open_ones()
     assert stepped_worlds(np.array([10, 10, 200, 200]), 128) == [(10, 128), (190, 64)]
     # 3 of 4 end at step 5 (192 of 256 worlds), the rest at 50.
     assert stepped_worlds(np.array([5, 5, 5, 50]), 256) == [(5, 256), (45, 64)]
-    # An env of fewer than 64 worlds is never made smaller.
+    # An env of fewer than 64 worlds is never made smaller, nor one whose worlds cannot be
+    # copied (pymunk's).
     assert stepped_worlds(np.array([10, 10, 200, 200]), 32) == [(200, 32)]
+    assert stepped_worlds(np.array([10, 10, 200, 200]), 128, compacts=False) == [(200, 128)]
     # Each step at its worlds' cost, linear between one world's (1 s) and all worlds' (2 s).
     assert stepping_seconds([(10, 128), (190, 64)], 2.0, 1.0) == pytest.approx(
         10 * 2.0 + 190 * (1.0 + 63 / 127)
@@ -164,3 +166,20 @@ def test_a_smaller_scales_networks_of_other_sizes_leave_the_tests_at_the_bound(t
     (cell,) = estimate_study(study, "quick", [], out, calibrator=TestSteps()).trainings[0].cells
     assert cell.spread is not None  # its training is priced by the medium log all the same
     assert cell.eval_from is None and cell.eval_s == pytest.approx(cell.eval_most_s)
+
+
+@pytest.mark.parametrize(
+    ("preset", "overrides", "compacts"),
+    [
+        ("box_pushing", ["n_agents=2"], True),
+        ("self_assembly_quick", ["env.backend=pymunk"], False),  # its worlds cannot be copied
+    ],
+)
+def test_a_test_batchs_timing_says_whether_play_steps_only_its_open_worlds(
+    preset, overrides, compacts
+):
+    cfg = load_config(preset, overrides)
+    timing = time_test_batch(
+        cfg.task, cfg.env, 2, cfg.n_agents, [8], 0.0, "cpu", steps=2, seconds=0.0
+    )
+    assert timing.compacts is compacts

@@ -144,6 +144,9 @@ class TestTiming:
     """Seconds to build the env and the deployed networks."""
     poses: torch.Tensor
     """A box trace ``[T + 1, 3]`` of one of its episodes."""
+    compacts: bool = True
+    """Whether a test steps only the open worlds of such an env once half have ended
+    (:func:`~sosrl.rollouts.episode.play`; not pymunk's, whose worlds cannot be copied)."""
 
 
 def time_test_batch(
@@ -169,4 +172,5 @@ def time_test_batch(
         length = int(result.length.max())
         played, poses = played + length, result.poses[0, : length + 1]
     step_s = max(spent - plays * reset_s, 0.0) / max(played, 1)
-    return TestTiming(step_s, reset_s, made - started, poses)
+    compacts = getattr(env, "selectable", False)
+    return TestTiming(step_s, reset_s, made - started, poses, compacts)

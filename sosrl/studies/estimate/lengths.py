@@ -80,14 +80,19 @@ def sample_lengths(task: str, networks: BatchedDuelingQNet, batch: TransferBatch
     return result.length.numpy()
 
 
-def stepped_worlds(lengths: np.ndarray, worlds: int) -> list[tuple[int, int]]:
+def stepped_worlds(
+    lengths: np.ndarray, worlds: int, compacts: bool = True
+) -> list[tuple[int, int]]:
     """``[(steps, worlds stepped)]``, stretch by stretch, of a batch of ``worlds`` worlds whose
     episodes last ``lengths`` (``[S]``, drawn as ``worlds`` by their quantiles,
     :func:`~sosrl.studies.estimate.spread.at_runs`), stepped as
     :func:`~sosrl.rollouts.episode.play` steps them: all until at most half of those stepped
     are open (an env of at least :data:`~sosrl.rollouts.episode.COMPACT_FROM` worlds), then
-    the open ones, and so on until the last episode ends."""
+    the open ones, and so on until the last episode ends; every world to the end where the
+    env's worlds cannot be copied (``compacts`` False: pymunk's)."""
     ends = at_runs(np.asarray(lengths, dtype=np.float64), worlds)  # sorted
+    if not compacts:
+        return [(int(ends[-1]), worlds)]
     out: list[tuple[int, int]] = []
     width = worlds
     for step in range(1, int(ends[-1]) + 1):

@@ -214,7 +214,8 @@ class Pricer:
             if played is not None:
                 one = self.cal.test(cfg.task, b.env_config, 1, b.n_test, hidden, b.noise, device)
                 lengths = self.cal.lengths(cfg.task, *played, b)
-                stepping = stepping_seconds(stepped_worlds(lengths, b.worlds), t.step_s, one.step_s)
+                stretches = stepped_worlds(lengths, b.worlds, t.compacts)
+                stepping = stepping_seconds(stretches, t.step_s, one.step_s)
             seconds += self.slowdown * (fixed + stepping)
             most += self.slowdown * (fixed + bound)
             grown = max(grown, deployed_bytes(per_network, b.worlds, b.n_test))
