@@ -55,6 +55,11 @@ def test_the_collector_acts_steps_and_batches_on_the_envs_device_without_a_cast(
     collector, device = learner.collector, learner.collector.env.device
     assert collector.policy_device == collector.env_device == collector.storing_device == device
     assert learner.pending.batch.device == device
+    # It acts with the learner's own policy, not a copy moved to the device: the trainer
+    # anneals, counts and checkpoints that policy's exploration.
+    assert collector.policy is learner.policy
+    tensors = [*learner.policy.parameters(), *learner.policy.buffers()]
+    assert tensors and all(t.device == device for t in tensors)
     learner.collector.shutdown()
 
 

@@ -82,15 +82,21 @@ def _layout() -> list[str]:
     return [f"{k}={json.dumps(v)}" for k, v in EASY_STUDY_LAYOUT.items()]
 
 
-def test_a_settings_sample_is_its_first_sets_of_the_smaller_scale_drawn_the_same_every_time():
-    assert (sample_of(_batch(50), 48).stop, sample_of(_batch(50), 48).episodes) == (48, 3)
-    assert (sample_of(_batch(4), 48).stop, sample_of(_batch(4), 48).episodes) == (4, 32)
+def test_a_settings_sample_spreads_over_the_smaller_scales_runs_and_is_drawn_the_same_every_time():
+    # The same sample for every batch of a setting, however its sets are split into batches.
+    for batch in (
+        _batch(50),
+        _batch(2),
+        TransferBatch(0.3, 2, _batch(1).env_config, 40, 2, 4, 500),
+    ):
+        assert (sample_of(batch, 48).first, sample_of(batch, 48).stop) == (0, 48)
+        assert sample_of(batch, 48).episodes == 3 and sample_of(batch, 500).stop == SAMPLE_WORLDS
     env = BoxPushingEnv(num_envs=3, n_agents=2, config=_batch(1).env_config)
     net = q_net_for_env(env, [16], seeds=[1, 2, 3])
     first = sample_lengths("box_pushing", net, _batch(50))
     assert first.shape == (3 * 43,) and SAMPLE_WORLDS <= len(first)
     assert 1 <= first.min() and first.max() <= 40
-    assert np.array_equal(first, sample_lengths("box_pushing", net, _batch(50)))
+    assert np.array_equal(first, sample_lengths("box_pushing", net, _batch(2)))
 
 
 class TestSteps(Calibrator):

@@ -416,6 +416,9 @@ def test_the_trainer_trains_on_cuda(compiled):
     assert losses.device.type == "cuda" and losses.shape == (6,) and losses.isfinite().all()
     for p, p0 in zip(learner.net.parameters(), start, strict=True):
         assert p.device.type == "cuda" and not torch.equal(p, p0)  # every layer trained
+    # The collector acts with the learner's own policy (its ε, its count of calls), not a copy.
+    assert learner.collector.policy is learner.policy
+    assert all(b.device.type == "cuda" for b in learner.explore.buffers())
 
 
 def test_checkpoints_keep_the_evaluation_history(tmp_path):

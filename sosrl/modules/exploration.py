@@ -61,8 +61,16 @@ class PerRunEGreedyModule(EGreedyModule):
         action_key: NestedKey = "action",
         anneal_after: int | None = None,
     ):
+        # ε's buffers where the actions are: a collector on that device acts with this very
+        # module, where it would act with a copy (its own ε, its own count of calls) of a
+        # module holding a tensor elsewhere.
         super().__init__(
-            spec, float(eps_init), float(eps_end), annealing_num_steps, action_key=action_key
+            spec,
+            float(eps_init),
+            float(eps_end),
+            annealing_num_steps,
+            action_key=action_key,
+            device=spec.device,
         )
         action_spec = spec[action_key] if isinstance(spec, Composite) else spec
         if not isinstance(action_spec, Categorical):

@@ -135,9 +135,9 @@ class Calibrator:
     ) -> np.ndarray:
         """The episode lengths of ``networks`` (those of the trained cell ``source``) playing
         the sample of ``batch``'s setting (:func:`~sosrl.studies.estimate.lengths.sample_lengths`),
-        played once for every batch of that setting and sample."""
+        played once for every batch of that setting."""
         sample = sample_of(batch, networks.n_runs)
-        key = (str(source), sample.setting, sample.max_steps, sample.env_config, sample.stop)
+        key = (str(source), sample.setting, sample.max_steps, sample.env_config)
         return self._once(self.samples, key, lambda: sample_lengths(task, networks, batch))
 
     def _train(self, configs: Sequence[ExperimentConfig], compile: bool = False) -> TrainingTiming:

@@ -1,4 +1,4 @@
-"""A test batch priced from the episode lengths of a smaller scale's trained networks.
+"""A test batch priced from the episode lengths of another scale's trained networks.
 
 A batch of the tests plays its ``W`` worlds until its slowest episode ends, and once at most
 half of the worlds it steps are still open it steps only those
@@ -8,15 +8,19 @@ step cap, an upper bound (3–6× what the paper study's tests took, docs/studie
 time").
 
 Where the same cell has been trained at another scale of the study (the scale
-:func:`~sosrl.studies.estimate.spread.smaller_scale_log` picks), its networks play a sample of
-each setting (:func:`sample_lengths`: :data:`SAMPLE_WORLDS` worlds of the same team size, noise,
-layout and step cap, that scale's first runs as the sets), and the batch is priced as ``W``
-worlds whose episodes last the sample's lengths, drawn by their quantiles, stepped as
+:func:`~sosrl.studies.estimate.spread.smaller_scale_log` picks: the one whose runs played the
+most episodes), its networks play a sample of each setting (:func:`sample_lengths`: about
+:data:`SAMPLE_WORLDS` worlds of the same team size, noise, layout and step cap, spread over
+that scale's runs, however the setting's sets are split into batches), and each batch is priced
+as ``W`` worlds whose episodes last the sample's lengths, drawn by their quantiles, stepped as
 :func:`~sosrl.rollouts.episode.play` steps them (:func:`stepped_worlds`): each step at the
 cost of the worlds it steps, linear between one world's and ``W``'s, both timed
-(:func:`~sosrl.studies.estimate.spread.per_step_at`). A smaller scale's networks are trained
-less than the ones the tests will play, so their episodes may be longer (more time-outs) or
-shorter (earlier collisions): an extrapolation, not a bound.
+(:func:`~sosrl.studies.estimate.spread.per_step_at`). Left out: ``play`` draws a noisy test's
+random actions for all ``W`` worlds at every step, also once it steps fewer.
+
+The other scale's networks, usually a smaller scale's, are trained otherwise than the ones the
+tests will play, so their episodes may be longer (more time-outs) or shorter (earlier
+collisions): an extrapolation, not a bound.
 """
 
 from __future__ import annotations
@@ -65,9 +69,10 @@ def smaller_scale_networks(
 
 
 def sample_of(batch: TransferBatch, runs: int) -> TransferBatch:
-    """The sample of ``batch``'s setting that ``runs`` trained runs play: up to as many sets
-    as the batch, each of enough episodes for :data:`SAMPLE_WORLDS` worlds in all."""
-    sets = max(1, min(runs, batch.stop - batch.first))
+    """The sample of ``batch``'s setting that ``runs`` trained runs play: each run a set (up
+    to :data:`SAMPLE_WORLDS` of them), each set enough episodes for :data:`SAMPLE_WORLDS`
+    worlds in all; the same for every batch of the setting."""
+    sets = max(1, min(runs, SAMPLE_WORLDS))
     return replace(batch, first=0, stop=sets, episodes=math.ceil(SAMPLE_WORLDS / sets))
 
 

@@ -141,10 +141,10 @@ class Pricer:
             if not evaluated(cell_dir(study_dir, c.id)):
                 played = smaller_scale_networks(study_dir, c.id, self._one_run(c.config))
                 e.eval_from = played[1] if played else None
-                seconds, most, grown = self.tests(
+                seconds, bound, grown = self.tests(
                     c.config, self.evaluation(c.config), played=played
                 )
-                e.eval_s, e.eval_most_s = e.eval_s + seconds, e.eval_most_s + most
+                e.eval_s, e.eval_most_s = e.eval_s + seconds, e.eval_most_s + bound
                 peak = max(peak, self.base + grown)
         costs = [cell_cost(c) if c.id in seen else 0 for c in unit]
         for e, cost in zip(cells, costs, strict=True):

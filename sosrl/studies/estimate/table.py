@@ -58,9 +58,10 @@ def _eval_notes(cells: list[CellEstimate]) -> list[str]:
     for source in sources:
         ids = ", ".join(e.id for e in cells if e.eval_from and e.eval_from.parent.parent == source)
         notes.append(
-            f"eval s of {ids}: each setting's episodes as long as {source}'s networks of the "
-            f"same cell play them (a sample of {SAMPLE_WORLDS} worlds a setting), stepped as "
-            "the tests step them; an extrapolation (the 'up to' keeps every world to its cap)."
+            f"eval s of {ids}: the study's tests with episodes as long as {source}'s networks "
+            f"of the same cell play them (a sample of {SAMPLE_WORLDS} worlds a setting), "
+            "stepped as the tests step them; an extrapolation (the greedy test and the 'up to' "
+            "keep every world to its cap)."
         )
     if any(e.eval_from is None and e.eval_most_s > 0 for e in cells):
         notes.append("eval s: every batch to its step cap, every world stepped: an upper bound.")
